@@ -1,0 +1,119 @@
+/* The CUDA backend's ops table: describe/create/destroy and device selection.
+ *
+ * The runtime is linked statically (-cudart static), so this plugin loads on
+ * a machine without a driver; describe() then reports the runtime's own
+ * reason (cudaGetDeviceCount's error) and create() refuses with it. */
+#include <stdlib.h>
+#include <string.h>
+
+#include "backend.cuh"
+
+/* Fills info for device `device`; returns the cudaDeviceProp through prop
+ * when available. Never fails: unavailability is reported in info. */
+static void cuda_describe_prop(int device, ess_device_info *info, cudaDeviceProp *prop)
+{
+    memset(info, 0, sizeof *info);
+    int count = 0;
+    cudaError_t e = cudaGetDeviceCount(&count);
+    if (e != cudaSuccess) {
+        (void)cudaGetLastError();
+        snprintf(info->reason, sizeof info->reason, "cudaGetDeviceCount: %s", cudaGetErrorString(e));
+        return;
+    }
+    if (count <= 0) {
+        snprintf(info->reason, sizeof info->reason, "cudaGetDeviceCount: no CUDA device found");
+        return;
+    }
+    if (device < 0 || device >= count) {
+        snprintf(info->reason, sizeof info->reason,
+                 "--device %d is out of range: this machine has %d CUDA device%s (0..%d)", device,
+                 count, count == 1 ? "" : "s", count - 1);
+        return;
+    }
+    cudaDeviceProp p;
+    e = cudaGetDeviceProperties(&p, device);
+    if (e != cudaSuccess) {
+        (void)cudaGetLastError();
+        snprintf(info->reason, sizeof info->reason, "cudaGetDeviceProperties(%d): %s", device,
+                 cudaGetErrorString(e));
+        return;
+    }
+    info->available = 1;
+    snprintf(info->name, sizeof info->name, "%.200s (cc %d.%d, %.1f GiB)", p.name, p.major, p.minor,
+             ess_cuda_gib((double)p.totalGlobalMem));
+    if (prop) *prop = p;
+}
+
+static void cuda_describe(int device, ess_device_info *info)
+{
+    cuda_describe_prop(device, info, NULL);
+}
+
+static void cuda_destroy(void *ctx)
+{
+    ess_cuda_ctx *c = (ess_cuda_ctx *)ctx;
+    if (!c) return;
+    (void)cudaSetDevice(c->device);
+    ess_cuda_free_render(c);
+    ess_cuda_free_classify(c);
+    ess_cuda_free_grid(c);
+    ess_cuda_free_tf(c);
+    ess_cuda_free_volume(c);
+    if (c->ev0) cudaEventDestroy(c->ev0);
+    if (c->ev1) cudaEventDestroy(c->ev1);
+    if (c->stream) cudaStreamDestroy(c->stream);
+    (void)cudaGetLastError();
+    free(c);
+}
+
+static ess_status cuda_create(const ess_backend_config *cfg, void **ctx, ess_device_info *info,
+                              ess_error *err)
+{
+    *ctx = NULL;
+    ess_device_info local;
+    if (!info) info = &local;
+    cudaDeviceProp prop;
+    int device = cfg ? cfg->device : 0;
+    cuda_describe_prop(device, info, &prop);
+    if (!info->available) return ess_fail(err, ESS_E_BACKEND, "cuda: %s", info->reason);
+
+    ess_cuda_ctx *c = (ess_cuda_ctx *)calloc(1, sizeof *c);
+    if (!c) return ess_fail(err, ESS_E_NOMEM, "cuda: out of host memory for the context");
+    c->device = device;
+    c->filter = cfg ? cfg->filter : ESS_FILTER_HW;
+    snprintf(c->device_name, sizeof c->device_name, "%s", info->name);
+    c->total_mem = prop.totalGlobalMem;
+    for (int a = 0; a < 3; a++) c->max_tex3d[a] = prop.maxTexture3D[a];
+    c->use_kind = ESS_STRUCT_NAIVE;
+
+    ess_status st = ESS_OK;
+    cudaError_t e = cudaSetDevice(device);
+    if (e == cudaSuccess) e = cudaStreamCreateWithFlags(&c->stream, cudaStreamNonBlocking);
+    if (e == cudaSuccess) e = cudaEventCreate(&c->ev0);
+    if (e == cudaSuccess) e = cudaEventCreate(&c->ev1);
+    if (e == cudaSuccess) e = cudaMalloc((void **)&c->d_counters, 4 * sizeof(unsigned long long));
+    if (e != cudaSuccess) {
+        st = ess_cuda_fail(err, e, "cuda: creating the context on device %d (%s)", device, info->name);
+        cuda_destroy(c);
+        /* A device that is listed but cannot take a context (e.g. busy in
+         * exclusive mode) cannot run this backend. */
+        return st == ESS_E_NOMEM ? st : ESS_E_BACKEND;
+    }
+    *ctx = c;
+    return ESS_OK;
+}
+
+extern "C" __attribute__((visibility("default"))) const ess_backend_v1 essbench_backend_v1 = {
+    ESS_BACKEND_ABI_VERSION, /* abi_version */
+    sizeof(ess_backend_v1),  /* struct_size */
+    "cuda",                  /* name */
+    cuda_describe,
+    cuda_create,
+    cuda_destroy,
+    ess_cuda_load_volume,
+    ess_cuda_set_tf,
+    ess_cuda_classify,
+    ess_cuda_build,
+    ess_cuda_use_accel,
+    ess_cuda_render,
+};

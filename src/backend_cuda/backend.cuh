@@ -1,0 +1,186 @@
+/* The CUDA backend's context and its error plumbing, shared by the plugin's
+ * translation units (backend.cu, volume.cu, classify.cu, grid.cu, render.cu).
+ *
+ * The files are compiled separately without relocatable device code, so
+ * everything device-side that two files need lives in headers (render.cuh)
+ * and every kernel takes its inputs as parameters, never as __constant__ or
+ * __device__ globals. */
+#ifndef ESSBENCH_CUDA_BACKEND_CUH
+#define ESSBENCH_CUDA_BACKEND_CUH
+
+#include <cuda_runtime.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <time.h>
+
+#include "essbench/backend.h"
+#include "essbench/classify.h"
+
+/* Pinned staging for the upload: two buffers of this size, so that the host
+ * copy of one slab overlaps the device copy of the previous. */
+#define ESS_CUDA_STAGING_BYTES ((size_t)32 << 20)
+/* Device memory left free after the volume for the grid, masks and images. */
+#define ESS_CUDA_RESERVE_BYTES ((size_t)512 << 20)
+
+typedef struct ess_cuda_grid {
+    uint32_t cell;            /* 0: no grid */
+    uint32_t cells[3];
+    uint64_t count;
+    float *d_range;           /* 2*count, min/max per cell */
+    uint8_t *d_visible;       /* count */
+    int ranges_valid;         /* d_range belongs to the loaded volume and cell */
+    int flags_valid;          /* d_visible belongs to d_range and the current TF */
+    uint64_t visible_count;
+    /* What build() last gave the caller: use_accel recognises it by these. */
+    const uint8_t *host_visible;
+    const float *host_range;
+} ess_cuda_grid;
+
+typedef struct ess_cuda_ctx {
+    int device;
+    ess_filter filter;
+    char device_name[256];
+    size_t total_mem;
+    int max_tex3d[3];
+
+    cudaStream_t stream;
+    cudaEvent_t ev0, ev1;
+
+    /* The volume. */
+    const ess_volume *vol;
+    int dims[3];
+    uint64_t voxels;
+    ess_voxel_type dtype;      /* element type on the device (F64 becomes F32) */
+    size_t esize;              /* bytes of one device element */
+    cudaArray_t array;
+    cudaTextureObject_t tex_filter;  /* linear filtering, normalised float for integers */
+    cudaTextureObject_t tex_point;   /* point sampling, element type */
+    float hw_scale;            /* normalised texture value -> data units */
+    void *d_linear;            /* x-fastest copy for classify/ranges (NULL if it didn't fit) */
+
+    /* The transfer function. */
+    int have_tf;
+    float4 *d_tf;
+    uint32_t *d_prefix;        /* entries+1 running counts of alpha > 0 */
+    uint32_t tf_cap;           /* entries allocated */
+    ess_tf_lut lut;            /* rgba points to d_tf */
+    uint64_t tf_serial;        /* bumped by every set_tf */
+
+    /* Our grid (built here) and the structure render uses. */
+    ess_cuda_grid grid;
+    ess_structure_kind use_kind;
+    const uint8_t *d_use_visible; /* d_visible of ours, or d_foreign */
+    uint32_t use_cell, use_cells[3];
+    uint8_t *d_foreign;
+    uint64_t foreign_cap;
+
+    /* Scratch. */
+    float4 *d_image;
+    size_t image_cap;          /* pixels */
+    unsigned long long *d_counters; /* 4 counters */
+    uint32_t *d_maskbits;
+    size_t maskbits_cap;       /* words */
+} ess_cuda_ctx;
+
+/* A failed CUDA call: the message names the call and what it was for, and an
+ * allocation failure is "out of memory" (ESS_E_NOMEM), anything else
+ * ESS_E_INTERNAL. The error is read off (and non-sticky errors cleared) so the
+ * context stays usable after e.g. a failed allocation. */
+#if defined(__GNUC__)
+__attribute__((format(printf, 3, 4)))
+#endif
+static inline ess_status ess_cuda_fail(ess_error *err, cudaError_t e, const char *fmt, ...)
+{
+    char what[640];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(what, sizeof what, fmt, ap);
+    va_end(ap);
+    (void)cudaGetLastError();
+    ess_status st = (e == cudaErrorMemoryAllocation) ? ESS_E_NOMEM : ESS_E_INTERNAL;
+    return ess_fail(err, st, "%s: %s", what, cudaGetErrorString(e));
+}
+
+/* ESS_CU(err, call, "what %d", ...): return the failure from the enclosing
+ * function. The call text itself is part of the message. */
+#define ESS_CU(err, call, ...)                                                              \
+    do {                                                                                    \
+        cudaError_t ess_e_ = (call);                                                        \
+        if (ess_e_ != cudaSuccess) return ess_cuda_fail((err), ess_e_, __VA_ARGS__);        \
+    } while (0)
+
+/* After a launch: the launch error (bad configuration) now, the execution
+ * error at the next synchronisation (named by the caller there). */
+#define ESS_CU_LAUNCH(err, name) ESS_CU(err, cudaGetLastError(), "launch of %s", name)
+
+static inline double ess_cuda_now_ms(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec * 1e3 + (double)ts.tv_nsec * 1e-6;
+}
+
+static inline double ess_cuda_gib(double bytes) { return bytes / (1024.0 * 1024.0 * 1024.0); }
+
+/* Formats a byte count as "1.0 GiB" / "12.0 MiB" / "512 B" into buf. */
+static inline const char *ess_cuda_size_str(char *buf, size_t len, double bytes)
+{
+    if (bytes >= 1024.0 * 1024.0 * 1024.0) snprintf(buf, len, "%.1f GiB", ess_cuda_gib(bytes));
+    else if (bytes >= 1024.0 * 1024.0) snprintf(buf, len, "%.1f MiB", bytes / (1024.0 * 1024.0));
+    else if (bytes >= 1024.0) snprintf(buf, len, "%.1f KiB", bytes / 1024.0);
+    else snprintf(buf, len, "%.0f B", bytes);
+    return buf;
+}
+
+/* Elapsed milliseconds between the context's two events (already recorded
+ * around the work); synchronises on ev1 and names `what` on failure. */
+static inline ess_status ess_cuda_elapsed(ess_cuda_ctx *c, const char *what, double *ms, ess_error *err)
+{
+    float f = 0.0f;
+    ESS_CU(err, cudaEventSynchronize(c->ev1), "%s", what);
+    ESS_CU(err, cudaEventElapsedTime(&f, c->ev0, c->ev1), "cudaEventElapsedTime(%s)", what);
+    *ms = (double)f;
+    return ESS_OK;
+}
+
+/* Grows a device buffer to at least bytes (contents not kept). */
+static inline ess_status ess_cuda_reserve(void **p, size_t *cap, size_t bytes, const char *what,
+                                          ess_error *err)
+{
+    if (*p && *cap >= bytes) return ESS_OK;
+    if (*p) cudaFree(*p);
+    *p = NULL;
+    *cap = 0;
+    char sz[32];
+    ESS_CU(err, cudaMalloc(p, bytes ? bytes : 1), "cudaMalloc(%s %s)", what,
+           ess_cuda_size_str(sz, sizeof sz, (double)bytes));
+    *cap = bytes;
+    return ESS_OK;
+}
+
+/* Per-file entry points behind the ops table (backend.cu). */
+ess_status ess_cuda_load_volume(void *ctx, const ess_volume *vol, ess_phases *ph, ess_error *err);
+ess_status ess_cuda_set_tf(void *ctx, const ess_tf *tf, ess_error *err);
+void ess_cuda_free_volume(ess_cuda_ctx *c);
+void ess_cuda_free_tf(ess_cuda_ctx *c);
+ess_status ess_cuda_classify(void *ctx, uint8_t *mask, ess_classify_result *res, ess_phases *ph,
+                             ess_error *err);
+void ess_cuda_free_classify(ess_cuda_ctx *c);
+ess_status ess_cuda_build(void *ctx, const ess_build_params *params, ess_accel *out,
+                          ess_phases *ph, ess_error *err);
+void ess_cuda_free_grid(ess_cuda_ctx *c);
+ess_status ess_cuda_use_accel(void *ctx, const ess_accel *accel, ess_phases *ph, ess_error *err);
+ess_status ess_cuda_render(void *ctx, const ess_camera *cam, const ess_render_params *rp,
+                           float *rgba, ess_frame_result *res, ess_error *err);
+void ess_cuda_free_render(ess_cuda_ctx *c);
+
+/* Each op starts by making the context's device current: the runtime's
+ * current device is per host thread, and the caller may use several. */
+static inline ess_status ess_cuda_enter(ess_cuda_ctx *c, ess_error *err)
+{
+    ESS_CU(err, cudaSetDevice(c->device), "cudaSetDevice(%d)", c->device);
+    return ESS_OK;
+}
+
+#endif

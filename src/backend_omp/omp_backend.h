@@ -1,0 +1,38 @@
+/* Private state of the OpenMP backend, shared by its files. */
+#ifndef ESS_OMP_BACKEND_H
+#define ESS_OMP_BACKEND_H
+
+#include <stdint.h>
+
+#include "essbench/backend.h"
+#include "essbench/classify.h"
+
+typedef struct omp_ctx {
+    int threads;
+    int will_render;               /* keep a float copy of the volume for sampling */
+    const ess_volume *vol;
+    int32_t dims[3];
+    uint64_t stride_y, stride_z;   /* voxels per row, per slice */
+    float *voxels;                 /* the volume as float: what every sample reads */
+    float *table;                  /* baked TF, entries*4 */
+    uint32_t *alpha_prefix;        /* entries+1 running counts of alpha > 0 */
+    ess_tf_lut lut;
+    const ess_accel *accel;        /* what render traverses; NULL = naive */
+} omp_ctx;
+
+/* Converts one row of n voxels starting at linear index i to float. */
+void omp_row_to_float(const ess_volume *vol, uint64_t i, uint64_t n, float *out);
+
+ess_status omp_ensure_voxels(omp_ctx *c, ess_phases *ph, ess_error *err);
+ess_status omp_load_volume(void *ctx, const ess_volume *vol, ess_phases *ph, ess_error *err);
+ess_status omp_set_tf(void *ctx, const ess_tf *tf, ess_error *err);
+ess_status omp_classify(void *ctx, uint8_t *mask, ess_classify_result *res, ess_phases *ph,
+                        ess_error *err);
+ess_status omp_grid_build(omp_ctx *c, uint32_t cell, ess_grid *grid, ess_phases *ph, ess_error *err);
+void omp_grid_remap(const omp_ctx *c, ess_grid *grid);
+ess_status omp_render(void *ctx, const ess_camera *cam, const ess_render_params *rp, float *rgba,
+                      ess_frame_result *res, ess_error *err);
+
+double omp_now_ms(void);
+
+#endif

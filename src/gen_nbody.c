@@ -1,0 +1,392 @@
+/* A synthetic N-body density field: seeded Plummer-sphere clumps deposited
+ * with cloud-in-cell, stored as normalised log-density.
+ *
+ * Memory stays small at 2048^3: the particles are kept sorted by their lower
+ * CIC plane, and each output plane z is splatted on its own from the two
+ * particle bins that reach it (lower plane z-1 and z), into one float plane
+ * per thread. No float grid of the volume ever exists.
+ *
+ * Determinism for any thread count: particle i is a pure function of (seed, i)
+ * (its own PRNG stream); the stable counting sort keeps particle order within
+ * a bin; a plane's cells are summed by one thread in that fixed order; the
+ * global maximum is an exact max-reduction. Slab size does not matter either,
+ * since a plane never depends on its neighbours' sums. The maximum needs a
+ * first pass over all planes (in create), because the mapping normalises by it.
+ *
+ * Clumps (documented in the --help text too): 8..15 of them, the count drawn
+ * from the seed; centres uniform in [0.2, 0.8]^3 of the box; Plummer scale
+ * radius log-uniform in [0.012, 0.05] * N; mass (share of the particles)
+ * log-uniform over a factor of 10. Radii are cut at 10 scale radii (98.5% of
+ * a Plummer sphere's mass) so no particle is thrown to infinity; particles
+ * that still land outside the box are dropped. */
+#include "essbench/gen.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+#ifdef _OPENMP
+#include <omp.h>
+#endif
+
+#define NB_MAX_CLUMPS 15
+#define NB_SORT_CHUNKS 64   /* fixed, so the sort does not depend on threads */
+#define NB_CUT 10.0          /* Plummer radius cut in scale radii */
+
+typedef struct nb_clump {
+    double centre[3];
+    double scale;
+    uint64_t first, count;   /* particle index range */
+} nb_clump;
+
+struct ess_gen_nbody {
+    uint32_t n;
+    uint64_t inside;      /* particles kept (inside the box) */
+    float *pos;           /* 3*inside, sorted by bin, stable in particle index */
+    uint64_t *bin_start;  /* n+2: bin b holds lower CIC plane b-1, b in [0, n] */
+    float dmax;
+    float **plane;        /* per-thread n*n float planes, all zero between uses */
+    int planes;
+};
+
+/* ---- PRNG: splitmix64 (Steele, Lea, Flood 2014), one stream per particle */
+
+static uint64_t mix64(uint64_t z)
+{
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    return z ^ (z >> 31);
+}
+
+static uint64_t next64(uint64_t *s)
+{
+    *s += 0x9E3779B97F4A7C15ull;
+    return mix64(*s);
+}
+
+/* Uniform in (0,1): never 0 or 1, so logs and powers stay finite. */
+static double uniform(uint64_t *s)
+{
+    return ((double)(next64(s) >> 11) + 0.5) * (1.0 / 9007199254740992.0);
+}
+
+static int thread_count(void)
+{
+#ifdef _OPENMP
+    return omp_get_max_threads();
+#else
+    return 1;
+#endif
+}
+
+static int thread_id(void)
+{
+#ifdef _OPENMP
+    return omp_get_thread_num();
+#else
+    return 0;
+#endif
+}
+
+/* ---- clumps and particles */
+
+static int make_clumps(uint32_t n, uint64_t particles, uint64_t seed, nb_clump *c)
+{
+    uint64_t s = mix64(seed ^ 0x6E626F6479636C75ull);  /* "nbodyclu" */
+    int k = 8 + (int)(next64(&s) % 8);
+    double w[NB_MAX_CLUMPS], wsum = 0.0;
+    for (int i = 0; i < k; i++) {
+        for (int a = 0; a < 3; a++) c[i].centre[a] = (0.2 + 0.6 * uniform(&s)) * (double)n;
+        c[i].scale = exp(log(0.012) + (log(0.05) - log(0.012)) * uniform(&s)) * (double)n;
+        w[i] = exp(log(10.0) * uniform(&s));
+        wsum += w[i];
+    }
+    uint64_t given = 0;
+    for (int i = 0; i < k; i++) {
+        c[i].count = (uint64_t)floor((double)particles * w[i] / wsum);
+        given += c[i].count;
+    }
+    for (int i = 0; given < particles; i = (i + 1) % k, given++) c[i].count++;
+    uint64_t first = 0;
+    for (int i = 0; i < k; i++) {
+        c[i].first = first;
+        first += c[i].count;
+    }
+    return k;
+}
+
+/* Particle i of clump c, in voxel space (voxel v spans [v, v+1)). */
+static void make_particle(const nb_clump *c, uint64_t seed, uint64_t i, float out[3])
+{
+    uint64_t s = mix64(mix64(seed) ^ mix64(i + 0x1234567ull));
+    /* Plummer enclosed mass M(r)/M = r^3/(r^2+a^2)^(3/2); invert for a uniform
+     * mass fraction u, drawn below the cut's fraction. */
+    const double mcut = pow(NB_CUT * NB_CUT / (NB_CUT * NB_CUT + 1.0), 1.5);
+    double u = uniform(&s) * mcut;
+    double q = cbrt(u);
+    double r = c->scale / sqrt(1.0 / (q * q) - 1.0);
+    /* isotropic direction: rejection from the cube, no trigonometry */
+    double d[3], len2;
+    do {
+        for (int a = 0; a < 3; a++) d[a] = 2.0 * uniform(&s) - 1.0;
+        len2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+    } while (len2 > 1.0 || len2 < 1e-12);
+    double f = r / sqrt(len2);
+    for (int a = 0; a < 3; a++) out[a] = (float)(c->centre[a] + f * d[a]);
+}
+
+/* Bin of a particle (its lower CIC plane + 1), or -1 when outside the box. */
+static int64_t particle_bin(const float *p, uint32_t n)
+{
+    const float fn = (float)n;
+    for (int a = 0; a < 3; a++)
+        if (!(p[a] >= 0.0f && p[a] < fn)) return -1;
+    return (int64_t)floorf(p[2] - 0.5f) + 1;
+}
+
+/* ---- the splat */
+
+/* Adds the particles of bins z and z+1 (lower planes z-1 and z) to plane z,
+ * in stored order. */
+static void splat_plane(const ess_gen_nbody *nb, uint32_t z, float *buf)
+{
+    const int64_t n = nb->n;
+    for (uint32_t b = z; b <= z + 1; b++) {
+        const uint64_t e = nb->bin_start[b + 1];
+        for (uint64_t i = nb->bin_start[b]; i < e; i++) {
+            const float *p = nb->pos + 3 * i;
+            float tz = p[2] - 0.5f;
+            float fz = tz - floorf(tz);
+            float wz = (b == z) ? fz : 1.0f - fz;   /* upper or lower plane */
+            float tx = p[0] - 0.5f, ty = p[1] - 0.5f;
+            float flx = floorf(tx), fly = floorf(ty);
+            float fx = tx - flx, fy = ty - fly;
+            int64_t x0 = (int64_t)flx, y0 = (int64_t)fly;
+            float wx[2] = {1.0f - fx, fx}, wy[2] = {1.0f - fy, fy};
+            for (int dy = 0; dy < 2; dy++) {
+                int64_t y = y0 + dy;
+                if (y < 0 || y >= n) continue;
+                for (int dx = 0; dx < 2; dx++) {
+                    int64_t x = x0 + dx;
+                    if (x < 0 || x >= n) continue;
+                    buf[y * n + x] += wz * wy[dy] * wx[dx];
+                }
+            }
+        }
+    }
+}
+
+/* The largest cell of plane z touched by its particles; zeroes those cells,
+ * restoring the all-zero plane. */
+static float touched_max_clear(const ess_gen_nbody *nb, uint32_t z, float *buf)
+{
+    const int64_t n = nb->n;
+    float m = 0.0f;
+    for (uint64_t i = nb->bin_start[z]; i < nb->bin_start[z + 2]; i++) {
+        const float *p = nb->pos + 3 * i;
+        int64_t x0 = (int64_t)floorf(p[0] - 0.5f), y0 = (int64_t)floorf(p[1] - 0.5f);
+        for (int64_t y = y0; y <= y0 + 1; y++) {
+            if (y < 0 || y >= n) continue;
+            for (int64_t x = x0; x <= x0 + 1; x++) {
+                if (x < 0 || x >= n) continue;
+                float *c = &buf[y * n + x];
+                if (*c > m) m = *c;
+                *c = 0.0f;
+            }
+        }
+    }
+    return m;
+}
+
+static ess_status ensure_planes(ess_gen_nbody *nb, ess_error *err)
+{
+    int want = thread_count();
+    if (want <= nb->planes) return ESS_OK;
+    float **p = realloc(nb->plane, (size_t)want * sizeof *p);
+    if (!p) return ess_fail(err, ESS_E_NOMEM, "nbody: out of memory for plane buffers");
+    nb->plane = p;
+    const size_t cells = (size_t)nb->n * nb->n;
+    for (int t = nb->planes; t < want; t++) {
+        p[t] = calloc(cells, sizeof(float));
+        if (!p[t])
+            return ess_fail(err, ESS_E_NOMEM, "nbody: out of memory for a %ux%u float plane",
+                            nb->n, nb->n);
+        nb->planes = t + 1;
+    }
+    return ESS_OK;
+}
+
+/* ---- public */
+
+ess_status ess_gen_nbody_create(uint32_t n, uint64_t particles, uint64_t seed,
+                                ess_gen_nbody **out, ess_error *err)
+{
+    *out = NULL;
+    if (n < 1 || n > ESS_MAX_AXIS)
+        return ess_fail(err, ESS_E_USAGE, "nbody: size %u outside 1..%u", n, ESS_MAX_AXIS);
+    if (particles < 1 || particles > ESS_GEN_MAX_PARTICLES)
+        return ess_fail(err, ESS_E_USAGE, "nbody: particle count %llu outside 1..%llu",
+                        (unsigned long long)particles,
+                        (unsigned long long)ESS_GEN_MAX_PARTICLES);
+    ess_gen_nbody *nb = calloc(1, sizeof *nb);
+    if (!nb) return ess_fail(err, ESS_E_NOMEM, "nbody: out of memory");
+    nb->n = n;
+    ess_status st = ESS_OK;
+    float *raw = NULL;
+    uint64_t *counts = NULL;
+
+    nb_clump clumps[NB_MAX_CLUMPS];
+    int k = make_clumps(n, particles, seed, clumps);
+
+    raw = malloc((size_t)particles * 3 * sizeof *raw);
+    nb->bin_start = calloc((size_t)n + 2, sizeof *nb->bin_start);
+    counts = calloc((size_t)NB_SORT_CHUNKS * ((size_t)n + 1), sizeof *counts);
+    if (!raw || !nb->bin_start || !counts) {
+        st = ess_fail(err, ESS_E_NOMEM, "nbody: out of memory for %llu particles",
+                      (unsigned long long)particles);
+        goto fail;
+    }
+
+    #pragma omp parallel for schedule(static)
+    for (int64_t ii = 0; ii < (int64_t)particles; ii++) {
+        uint64_t i = (uint64_t)ii;
+        int c = 0;
+        while (c + 1 < k && i >= clumps[c + 1].first) c++;
+        make_particle(&clumps[c], seed, i, raw + 3 * i);
+    }
+
+    /* Stable counting sort by bin over fixed chunks of the particle range. */
+    const size_t nb1 = (size_t)n + 1;
+    #pragma omp parallel for schedule(dynamic, 1)
+    for (int ch = 0; ch < NB_SORT_CHUNKS; ch++) {
+        uint64_t lo = particles * (uint64_t)ch / NB_SORT_CHUNKS;
+        uint64_t hi = particles * (uint64_t)(ch + 1) / NB_SORT_CHUNKS;
+        uint64_t *cnt = counts + (size_t)ch * nb1;
+        for (uint64_t i = lo; i < hi; i++) {
+            int64_t b = particle_bin(raw + 3 * i, n);
+            if (b >= 0) cnt[b]++;
+        }
+    }
+    uint64_t total = 0;
+    for (size_t b = 0; b < nb1; b++) {
+        nb->bin_start[b] = total;
+        for (int ch = 0; ch < NB_SORT_CHUNKS; ch++) {
+            uint64_t c = counts[(size_t)ch * nb1 + b];
+            counts[(size_t)ch * nb1 + b] = total;   /* now: where this chunk writes */
+            total += c;
+        }
+    }
+    nb->bin_start[nb1] = total;
+    nb->inside = total;
+    nb->pos = malloc((size_t)(total ? total : 1) * 3 * sizeof *nb->pos);
+    if (!nb->pos) {
+        st = ess_fail(err, ESS_E_NOMEM, "nbody: out of memory for %llu particles",
+                      (unsigned long long)total);
+        goto fail;
+    }
+    #pragma omp parallel for schedule(dynamic, 1)
+    for (int ch = 0; ch < NB_SORT_CHUNKS; ch++) {
+        uint64_t lo = particles * (uint64_t)ch / NB_SORT_CHUNKS;
+        uint64_t hi = particles * (uint64_t)(ch + 1) / NB_SORT_CHUNKS;
+        uint64_t *at = counts + (size_t)ch * nb1;
+        for (uint64_t i = lo; i < hi; i++) {
+            int64_t b = particle_bin(raw + 3 * i, n);
+            if (b < 0) continue;
+            memcpy(nb->pos + 3 * at[b]++, raw + 3 * i, 3 * sizeof(float));
+        }
+    }
+    free(raw);
+    raw = NULL;
+    free(counts);
+    counts = NULL;
+
+    /* First pass: the maximum density, for the normalisation. */
+    st = ensure_planes(nb, err);
+    if (st != ESS_OK) goto fail;
+    float dmax = 0.0f;
+    #pragma omp parallel for schedule(dynamic, 1) reduction(max : dmax)
+    for (int64_t z = 0; z < (int64_t)n; z++) {
+        float *buf = nb->plane[thread_id()];
+        splat_plane(nb, (uint32_t)z, buf);
+        float m = touched_max_clear(nb, (uint32_t)z, buf);
+        if (m > dmax) dmax = m;
+    }
+    nb->dmax = dmax;
+    *out = nb;
+    return ESS_OK;
+
+fail:
+    free(raw);
+    free(counts);
+    ess_gen_nbody_destroy(nb);
+    return st;
+}
+
+ess_status ess_gen_nbody_slab(ess_gen_nbody *nb, ess_voxel_type type, uint32_t z0, uint32_t nz,
+                              void *out, ess_error *err)
+{
+    if (type != ESS_VOXEL_U8 && type != ESS_VOXEL_F32)
+        return ess_fail(err, ESS_E_USAGE, "nbody: only uint8 and float32 are generated");
+    if ((uint64_t)z0 + nz > nb->n)
+        return ess_fail(err, ESS_E_USAGE, "nbody: planes %u..%llu outside 0..%u", z0,
+                        (unsigned long long)z0 + nz - 1, nb->n - 1);
+    ess_status st = ensure_planes(nb, err);
+    if (st != ESS_OK) return st;
+    const size_t cells = (size_t)nb->n * nb->n;
+    const float inv = nb->dmax > 0.0f ? 1.0f / log1pf(nb->dmax) : 0.0f;
+
+    #pragma omp parallel for schedule(dynamic, 1)
+    for (int64_t zz = 0; zz < (int64_t)nz; zz++) {
+        float *buf = nb->plane[thread_id()];
+        splat_plane(nb, z0 + (uint32_t)zz, buf);
+        if (type == ESS_VOXEL_F32) {
+            float *o = (float *)out + (size_t)zz * cells;
+            for (size_t i = 0; i < cells; i++) {
+                float d = buf[i];
+                float v = 0.0f;
+                if (d > 0.0f) {
+                    v = log1pf(d) * inv;
+                    if (v > 1.0f) v = 1.0f;
+                    buf[i] = 0.0f;
+                }
+                o[i] = v;
+            }
+        } else {
+            uint8_t *o = (uint8_t *)out + (size_t)zz * cells;
+            for (size_t i = 0; i < cells; i++) {
+                float d = buf[i];
+                uint8_t q = 0;
+                if (d > 0.0f) {
+                    float v = log1pf(d) * inv;
+                    if (v > 1.0f) v = 1.0f;
+                    q = (uint8_t)(1.0f + floorf(254.0f * v + 0.5f));
+                    buf[i] = 0.0f;
+                }
+                o[i] = q;
+            }
+        }
+    }
+    return ESS_OK;
+}
+
+double ess_gen_nbody_max_density(const ess_gen_nbody *nb) { return nb->dmax; }
+uint64_t ess_gen_nbody_inside(const ess_gen_nbody *nb) { return nb->inside; }
+const float *ess_gen_nbody_positions(const ess_gen_nbody *nb) { return nb->pos; }
+
+void ess_gen_nbody_destroy(ess_gen_nbody *nb)
+{
+    if (!nb) return;
+    for (int t = 0; t < nb->planes; t++) free(nb->plane[t]);
+    free(nb->plane);
+    free(nb->pos);
+    free(nb->bin_start);
+    free(nb);
+}
+
+uint64_t ess_gen_nbody_default_particles(uint32_t n)
+{
+    double s = (double)n / 256.0;
+    double p = floor(200000.0 * s * s * s + 0.5);
+    if (p < 1.0) p = 1.0;
+    if (p > (double)ESS_GEN_MAX_PARTICLES) p = (double)ESS_GEN_MAX_PARTICLES;
+    return (uint64_t)p;
+}

@@ -7,7 +7,7 @@
  * per thread. No float grid of the volume ever exists.
  *
  * Determinism for any thread count: particle i is a pure function of (seed, i)
- * (its own PRNG stream); the stable counting sort keeps particle order within
+ * (its own PRNG stream); stable counting sorts fix the particle order within
  * a bin; a plane's cells are summed by one thread in that fixed order; the
  * global maximum is an exact max-reduction. Slab size does not matter either,
  * since a plane never depends on its neighbours' sums. The maximum needs a
@@ -134,15 +134,6 @@ static void make_particle(const nb_clump *c, uint64_t seed, uint64_t i, float ou
     for (int a = 0; a < 3; a++) out[a] = (float)(c->centre[a] + f * d[a]);
 }
 
-/* Bin of a particle (its lower CIC plane + 1), or -1 when outside the box. */
-static int64_t particle_bin(const float *p, uint32_t n)
-{
-    const float fn = (float)n;
-    for (int a = 0; a < 3; a++)
-        if (!(p[a] >= 0.0f && p[a] < fn)) return -1;
-    return (int64_t)floorf(p[2] - 0.5f) + 1;
-}
-
 /* ---- the splat */
 
 /* Adds the particles of bins z and z+1 (lower planes z-1 and z) to plane z,
@@ -215,6 +206,61 @@ static ess_status ensure_planes(ess_gen_nbody *nb, ess_error *err)
     return ESS_OK;
 }
 
+/* CIC key of a particle along one axis (its lower cell + 1, in [0, n]),
+ * or -1 when the particle is outside the box. */
+static int64_t particle_key(const float *p, uint32_t n, int axis)
+{
+    const float fn = (float)n;
+    for (int a = 0; a < 3; a++)
+        if (!(p[a] >= 0.0f && p[a] < fn)) return -1;
+    return (int64_t)floorf(p[axis] - 0.5f) + 1;
+}
+
+/* Stable counting sort of count particles from src into dst by key `axis`,
+ * dropping keys of -1; *kept gets the number written and start (n+2 entries,
+ * may be NULL) the first index of every key. The particle range is cut into
+ * NB_SORT_CHUNKS fixed chunks, each counted and scattered by one thread, so
+ * the result is that of a serial stable sort whatever the thread count.
+ * counts holds NB_SORT_CHUNKS * (n+1) words. */
+static void sort_pass(const float *src, uint64_t count, int axis, uint32_t n, uint64_t *counts,
+                      uint64_t *start, float *dst, uint64_t *kept)
+{
+    const size_t keys = (size_t)n + 1;
+    memset(counts, 0, (size_t)NB_SORT_CHUNKS * keys * sizeof *counts);
+    #pragma omp parallel for schedule(dynamic, 1)
+    for (int ch = 0; ch < NB_SORT_CHUNKS; ch++) {
+        uint64_t lo = count * (uint64_t)ch / NB_SORT_CHUNKS;
+        uint64_t hi = count * (uint64_t)(ch + 1) / NB_SORT_CHUNKS;
+        uint64_t *cnt = counts + (size_t)ch * keys;
+        for (uint64_t i = lo; i < hi; i++) {
+            int64_t k = particle_key(src + 3 * i, n, axis);
+            if (k >= 0) cnt[k]++;
+        }
+    }
+    uint64_t total = 0;
+    for (size_t k = 0; k < keys; k++) {
+        if (start) start[k] = total;
+        for (int ch = 0; ch < NB_SORT_CHUNKS; ch++) {
+            uint64_t c = counts[(size_t)ch * keys + k];
+            counts[(size_t)ch * keys + k] = total;   /* now: where this chunk writes */
+            total += c;
+        }
+    }
+    if (start) start[keys] = total;
+    *kept = total;
+    #pragma omp parallel for schedule(dynamic, 1)
+    for (int ch = 0; ch < NB_SORT_CHUNKS; ch++) {
+        uint64_t lo = count * (uint64_t)ch / NB_SORT_CHUNKS;
+        uint64_t hi = count * (uint64_t)(ch + 1) / NB_SORT_CHUNKS;
+        uint64_t *at = counts + (size_t)ch * keys;
+        for (uint64_t i = lo; i < hi; i++) {
+            int64_t k = particle_key(src + 3 * i, n, axis);
+            if (k < 0) continue;
+            memcpy(dst + 3 * at[k]++, src + 3 * i, 3 * sizeof(float));
+        }
+    }
+}
+
 /* ---- public */
 
 ess_status ess_gen_nbody_create(uint32_t n, uint64_t particles, uint64_t seed,
@@ -254,48 +300,31 @@ ess_status ess_gen_nbody_create(uint32_t n, uint64_t particles, uint64_t seed,
         make_particle(&clumps[c], seed, i, raw + 3 * i);
     }
 
-    /* Stable counting sort by bin over fixed chunks of the particle range. */
-    const size_t nb1 = (size_t)n + 1;
-    #pragma omp parallel for schedule(dynamic, 1)
-    for (int ch = 0; ch < NB_SORT_CHUNKS; ch++) {
-        uint64_t lo = particles * (uint64_t)ch / NB_SORT_CHUNKS;
-        uint64_t hi = particles * (uint64_t)(ch + 1) / NB_SORT_CHUNKS;
-        uint64_t *cnt = counts + (size_t)ch * nb1;
-        for (uint64_t i = lo; i < hi; i++) {
-            int64_t b = particle_bin(raw + 3 * i, n);
-            if (b >= 0) cnt[b]++;
-        }
-    }
+    /* Two stable counting sorts (least significant key first): by CIC row,
+     * then by CIC plane. The plane order is what the per-plane splat needs;
+     * the row order within a plane makes its scattered adds walk the plane
+     * forwards instead of at random (much fewer cache misses at 2048^3).
+     * The first pass also drops the particles outside the box. */
     uint64_t total = 0;
-    for (size_t b = 0; b < nb1; b++) {
-        nb->bin_start[b] = total;
-        for (int ch = 0; ch < NB_SORT_CHUNKS; ch++) {
-            uint64_t c = counts[(size_t)ch * nb1 + b];
-            counts[(size_t)ch * nb1 + b] = total;   /* now: where this chunk writes */
-            total += c;
-        }
+    float *by_row = malloc((size_t)particles * 3 * sizeof *by_row);
+    if (!by_row) {
+        st = ess_fail(err, ESS_E_NOMEM, "nbody: out of memory for %llu particles",
+                      (unsigned long long)particles);
+        goto fail;
     }
-    nb->bin_start[nb1] = total;
+    sort_pass(raw, particles, 1, n, counts, NULL, by_row, &total);
+    free(raw);
+    raw = NULL;
     nb->inside = total;
     nb->pos = malloc((size_t)(total ? total : 1) * 3 * sizeof *nb->pos);
     if (!nb->pos) {
+        free(by_row);
         st = ess_fail(err, ESS_E_NOMEM, "nbody: out of memory for %llu particles",
                       (unsigned long long)total);
         goto fail;
     }
-    #pragma omp parallel for schedule(dynamic, 1)
-    for (int ch = 0; ch < NB_SORT_CHUNKS; ch++) {
-        uint64_t lo = particles * (uint64_t)ch / NB_SORT_CHUNKS;
-        uint64_t hi = particles * (uint64_t)(ch + 1) / NB_SORT_CHUNKS;
-        uint64_t *at = counts + (size_t)ch * nb1;
-        for (uint64_t i = lo; i < hi; i++) {
-            int64_t b = particle_bin(raw + 3 * i, n);
-            if (b < 0) continue;
-            memcpy(nb->pos + 3 * at[b]++, raw + 3 * i, 3 * sizeof(float));
-        }
-    }
-    free(raw);
-    raw = NULL;
+    sort_pass(by_row, total, 2, n, counts, nb->bin_start, nb->pos, &total);
+    free(by_row);
     free(counts);
     counts = NULL;
 
@@ -321,6 +350,70 @@ fail:
     return st;
 }
 
+/* Most cells are empty: a block whose bits are all zero (a vectorisable OR)
+ * is written as zeros without a per-cell branch. Each non-zero cell is mapped
+ * and reset to 0, restoring the all-zero plane. */
+#define MAP_BLOCK 64
+
+static int block_empty(const float *buf)
+{
+    uint32_t bits[MAP_BLOCK], any = 0;
+    memcpy(bits, buf, sizeof bits);
+    for (int i = 0; i < MAP_BLOCK; i++) any |= bits[i];
+    return any == 0;
+}
+
+static float map_value(float d, float inv)
+{
+    float v = log1pf(d) * inv;
+    return v > 1.0f ? 1.0f : v;
+}
+
+static void map_plane_f32(float *buf, size_t cells, float inv, float *o)
+{
+    size_t i = 0;
+    for (; i + MAP_BLOCK <= cells; i += MAP_BLOCK) {
+        if (block_empty(buf + i)) {
+            memset(o + i, 0, MAP_BLOCK * sizeof *o);
+            continue;
+        }
+        for (size_t j = i; j < i + MAP_BLOCK; j++) {
+            float d = buf[j];
+            o[j] = d > 0.0f ? map_value(d, inv) : 0.0f;
+            buf[j] = 0.0f;
+        }
+    }
+    for (; i < cells; i++) {
+        float d = buf[i];
+        o[i] = d > 0.0f ? map_value(d, inv) : 0.0f;
+        buf[i] = 0.0f;
+    }
+}
+
+static uint8_t map_u8(float d, float inv)
+{
+    return d > 0.0f ? (uint8_t)(1.0f + floorf(254.0f * map_value(d, inv) + 0.5f)) : 0;
+}
+
+static void map_plane_u8(float *buf, size_t cells, float inv, uint8_t *o)
+{
+    size_t i = 0;
+    for (; i + MAP_BLOCK <= cells; i += MAP_BLOCK) {
+        if (block_empty(buf + i)) {
+            memset(o + i, 0, MAP_BLOCK);
+            continue;
+        }
+        for (size_t j = i; j < i + MAP_BLOCK; j++) {
+            o[j] = map_u8(buf[j], inv);
+            buf[j] = 0.0f;
+        }
+    }
+    for (; i < cells; i++) {
+        o[i] = map_u8(buf[i], inv);
+        buf[i] = 0.0f;
+    }
+}
+
 ess_status ess_gen_nbody_slab(ess_gen_nbody *nb, ess_voxel_type type, uint32_t z0, uint32_t nz,
                               void *out, ess_error *err)
 {
@@ -338,32 +431,8 @@ ess_status ess_gen_nbody_slab(ess_gen_nbody *nb, ess_voxel_type type, uint32_t z
     for (int64_t zz = 0; zz < (int64_t)nz; zz++) {
         float *buf = nb->plane[thread_id()];
         splat_plane(nb, z0 + (uint32_t)zz, buf);
-        if (type == ESS_VOXEL_F32) {
-            float *o = (float *)out + (size_t)zz * cells;
-            for (size_t i = 0; i < cells; i++) {
-                float d = buf[i];
-                float v = 0.0f;
-                if (d > 0.0f) {
-                    v = log1pf(d) * inv;
-                    if (v > 1.0f) v = 1.0f;
-                    buf[i] = 0.0f;
-                }
-                o[i] = v;
-            }
-        } else {
-            uint8_t *o = (uint8_t *)out + (size_t)zz * cells;
-            for (size_t i = 0; i < cells; i++) {
-                float d = buf[i];
-                uint8_t q = 0;
-                if (d > 0.0f) {
-                    float v = log1pf(d) * inv;
-                    if (v > 1.0f) v = 1.0f;
-                    q = (uint8_t)(1.0f + floorf(254.0f * v + 0.5f));
-                    buf[i] = 0.0f;
-                }
-                o[i] = q;
-            }
-        }
+        if (type == ESS_VOXEL_F32) map_plane_f32(buf, cells, inv, (float *)out + (size_t)zz * cells);
+        else map_plane_u8(buf, cells, inv, (uint8_t *)out + (size_t)zz * cells);
     }
     return ESS_OK;
 }

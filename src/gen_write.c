@@ -5,6 +5,7 @@
 #include "essbench/outfile.h"
 
 #include <errno.h>
+#include <pthread.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -174,6 +175,24 @@ static ess_status make_dirs(const char *dir, ess_error *err)
     return ESS_OK;
 }
 
+/* One slab being written by a helper thread while the next is generated:
+ * on a 2-core machine the page-cache copy of write(2) costs as much as the
+ * generation, so overlapping them nearly halves the wall time. */
+typedef struct slab_write {
+    FILE *fp;
+    const void *buf;
+    size_t bytes;
+    int error;   /* errno of a failed write, 0 if fine */
+} slab_write;
+
+static void *slab_write_run(void *arg)
+{
+    slab_write *w = arg;
+    w->error = 0;
+    if (fwrite(w->buf, 1, w->bytes, w->fp) != w->bytes) w->error = errno ? errno : EIO;
+    return NULL;
+}
+
 /* About 64 MiB per slab: large writes, small memory, and enough planes per
  * slab to keep every thread busy. */
 #define SLAB_BYTES (64u << 20)
@@ -205,26 +224,52 @@ ess_status ess_gen_write(const ess_gen_params *p, const char *dir, char *raw_pat
     uint32_t slab = (uint32_t)(SLAB_BYTES / plane_bytes);
     if (slab < 1) slab = 1;
     if (slab > n) slab = n;
-    void *buf = malloc((size_t)slab * plane_bytes);
-    if (!buf)
-        return ess_fail(err, ESS_E_NOMEM, "gen: out of memory for a %u-plane slab of %ux%u",
+    void *buf[2] = {malloc((size_t)slab * plane_bytes), malloc((size_t)slab * plane_bytes)};
+    if (!buf[0] || !buf[1]) {
+        free(buf[0]);
+        free(buf[1]);
+        return ess_fail(err, ESS_E_NOMEM, "gen: out of memory for two %u-plane slabs of %ux%u",
                         slab, n, n);
+    }
 
     ess_gen *g = NULL;
     ess_outfile raw, nhdr;
-    int raw_open = 0, nhdr_open = 0;
+    int raw_open = 0, nhdr_open = 0, writing = 0;
+    pthread_t writer;
+    slab_write job = {0};
     st = ess_gen_open(p, &g, err);
     if (st != ESS_OK) goto done;
     st = ess_outfile_begin(&raw, path_raw, 1, err);
     if (st != ESS_OK) goto done;
     raw_open = 1;
-    for (uint32_t z0 = 0; z0 < n; z0 += slab) {
+    for (uint32_t z0 = 0, k = 0; z0 < n; z0 += slab, k ^= 1) {
         uint32_t nz = n - z0 < slab ? n - z0 : slab;
-        st = ess_gen_slab(g, z0, nz, buf, err);
+        st = ess_gen_slab(g, z0, nz, buf[k], err);   /* while buf[k^1] is written */
+        if (writing) {
+            pthread_join(writer, NULL);
+            writing = 0;
+            if (job.error && st == ESS_OK)
+                st = ess_fail(err, ESS_E_INPUT, "cannot write %s: %s", path_raw,
+                              strerror(job.error));
+        }
         if (st != ESS_OK) goto done;
-        size_t bytes = (size_t)nz * plane_bytes;
-        if (fwrite(buf, 1, bytes, raw.fp) != bytes) {
-            st = ess_fail(err, ESS_E_INPUT, "cannot write %s: %s", path_raw, strerror(errno));
+        job = (slab_write){raw.fp, buf[k], (size_t)nz * plane_bytes, 0};
+        if (pthread_create(&writer, NULL, slab_write_run, &job) == 0) {
+            writing = 1;
+        } else {
+            slab_write_run(&job);   /* no thread: write inline */
+            if (job.error) {
+                st = ess_fail(err, ESS_E_INPUT, "cannot write %s: %s", path_raw,
+                              strerror(job.error));
+                goto done;
+            }
+        }
+    }
+    if (writing) {
+        pthread_join(writer, NULL);
+        writing = 0;
+        if (job.error) {
+            st = ess_fail(err, ESS_E_INPUT, "cannot write %s: %s", path_raw, strerror(job.error));
             goto done;
         }
     }
@@ -246,9 +291,11 @@ ess_status ess_gen_write(const ess_gen_params *p, const char *dir, char *raw_pat
     if (raw_path) memcpy(raw_path, path_raw, (size_t)l1 + 1);
 
 done:
+    if (writing) pthread_join(writer, NULL);
     if (raw_open) ess_outfile_abort(&raw);
     if (nhdr_open) ess_outfile_abort(&nhdr);
     ess_gen_close(g);
-    free(buf);
+    free(buf[0]);
+    free(buf[1]);
     return st;
 }

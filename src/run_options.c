@@ -19,7 +19,7 @@ static const char *const help =
     "goes to stdout.\n"
     "\n" ESS_INPUT_HELP
     "structure and backend:\n"
-    "  --structure S      naive | grid (default grid)\n"
+    "  --structure S      naive | grid (default grid); --list-structures lists them\n"
     "  --cell C           grid macro-cell edge in voxels (default 16)\n"
     "  --backend B        render backend: omp | cuda | auto (default auto: cuda if\n"
     "                     available, else omp); an explicit backend that cannot run\n"
@@ -88,6 +88,7 @@ int ess_run_options_parse(int argc, char **argv, ess_run_options *o)
         {"stats", required_argument, 0, O_STATS},
         {"fps-log", required_argument, 0, O_FPS},
         {"image", required_argument, 0, O_IMAGE},
+        {"list-structures", no_argument, 0, 'L'},
         {"help", no_argument, 0, 'h'},
         {0, 0, 0, 0},
     };
@@ -113,6 +114,10 @@ int ess_run_options_parse(int argc, char **argv, ess_run_options *o)
         }
         switch (c) {
         case 'h': fputs(help, stdout); return -1;
+        case 'L':
+            for (int i = 0; i < ess_structure_count; i++)
+                printf("%-12s %s\n", ess_structures[i].name, ess_structures[i].summary);
+            return -1;
         case O_STRUCTURE:
             o->structure = ess_structure_find(optarg);
             if (!o->structure) {

@@ -474,9 +474,11 @@ static ess_status build_points(const char *path, const jval *rgbp, const jval *o
         if (y1 == y2) continue;   /* the curve is constant */
         double mc = m < 1e-5 ? 1e-5 : m > 1.0 - 1e-5 ? 1.0 - 1e-5 : m;
         double xm = x1 + mc * (x2 - x1);
+        /* A linear curve (sharpness < 0.01) bends only at its midpoint,
+         * and not at all when that is 0.5. */
         int linear = k < 0.01;
+        if (linear && mc == 0.5) continue;
         for (int j = 1; j < 2 * PV_HALF_SAMPLES; j++) {
-            /* A linear curve needs only the midpoint knot. */
             if (linear && j != PV_HALF_SAMPLES) continue;
             double x = j < PV_HALF_SAMPLES
                            ? x1 + (xm - x1) * ((double)j / PV_HALF_SAMPLES)

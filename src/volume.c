@@ -1,6 +1,7 @@
 /* Volumes: voxel types, --dims parsing, resolving where dims/type/spacing
  * come from (request, file-name pattern, detached NRRD header), wrapping a
  * caller buffer, and the finite value-range scan. */
+#include <float.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -79,7 +80,7 @@ int ess_dims_parse(const char *text, uint64_t dims[3])
     return 0;
 }
 
-/* ---- range scan: one loop per type so the compiler vectorises each ---- */
+/* ---- range scan: one loop per type (no per-voxel switch), each vectorised ---- */
 
 static void scan_u8(const uint8_t *d, uint64_t n, double *lo, double *hi)
 {
@@ -120,20 +121,34 @@ static void scan_i16(const int16_t *d, uint64_t n, double *lo, double *hi)
     *hi = mx;
 }
 
+/* Floats: parallel over blocks, vectorised inside one. The selects map NaN
+ * and +-Inf to the neutral element (fabs(NaN) <= MAX is false, so one
+ * compare catches both) and keep the loop branch-free; the per-block count
+ * stays 32-bit so it shares vector lanes with the floats. */
+#define SCAN_BLOCK 65536u
+
 static void scan_f32(const float *d, uint64_t n, double *lo, double *hi, uint64_t *bad)
 {
     float mn = INFINITY, mx = -INFINITY;
     uint64_t nb = 0;
+    uint64_t blocks = (n + SCAN_BLOCK - 1) / SCAN_BLOCK;
 #pragma omp parallel for reduction(min : mn) reduction(max : mx) reduction(+ : nb) schedule(static)
-    for (uint64_t i = 0; i < n; i++) {
-        float v = d[i];
-        /* fabsf(NaN) <= FLT_MAX is false, so this one compare drops NaN and Inf. */
-        if (fabsf(v) <= 3.40282346638528859812e+38F) {
-            mn = v < mn ? v : mn;
-            mx = v > mx ? v : mx;
-        } else {
-            nb++;
+    for (uint64_t k = 0; k < blocks; k++) {
+        uint64_t s = k * SCAN_BLOCK, e = n - s < SCAN_BLOCK ? n : s + SCAN_BLOCK;
+        float bmn = INFINITY, bmx = -INFINITY;
+        uint32_t c = 0;
+#pragma omp simd reduction(min : bmn) reduction(max : bmx) reduction(+ : c)
+        for (uint64_t i = s; i < e; i++) {
+            float v = d[i];
+            int ok = fabsf(v) <= FLT_MAX;
+            float a = ok ? v : INFINITY, b = ok ? v : -INFINITY;
+            bmn = a < bmn ? a : bmn;
+            bmx = b > bmx ? b : bmx;
+            c += (uint32_t)!ok;
         }
+        mn = bmn < mn ? bmn : mn;
+        mx = bmx > mx ? bmx : mx;
+        nb += c;
     }
     *bad = nb;
     if (nb == n) { *lo = 0.0; *hi = 0.0; return; }
@@ -145,15 +160,24 @@ static void scan_f64(const double *d, uint64_t n, double *lo, double *hi, uint64
 {
     double mn = INFINITY, mx = -INFINITY;
     uint64_t nb = 0;
+    uint64_t blocks = (n + SCAN_BLOCK - 1) / SCAN_BLOCK;
 #pragma omp parallel for reduction(min : mn) reduction(max : mx) reduction(+ : nb) schedule(static)
-    for (uint64_t i = 0; i < n; i++) {
-        double v = d[i];
-        if (fabs(v) <= 1.7976931348623157e+308) {
-            mn = v < mn ? v : mn;
-            mx = v > mx ? v : mx;
-        } else {
-            nb++;
+    for (uint64_t k = 0; k < blocks; k++) {
+        uint64_t s = k * SCAN_BLOCK, e = n - s < SCAN_BLOCK ? n : s + SCAN_BLOCK;
+        double bmn = INFINITY, bmx = -INFINITY;
+        uint64_t c = 0;
+#pragma omp simd reduction(min : bmn) reduction(max : bmx) reduction(+ : c)
+        for (uint64_t i = s; i < e; i++) {
+            double v = d[i];
+            int ok = fabs(v) <= DBL_MAX;
+            double a = ok ? v : INFINITY, b = ok ? v : -INFINITY;
+            bmn = a < bmn ? a : bmn;
+            bmx = b > bmx ? b : bmx;
+            c += (uint64_t)!ok;
         }
+        mn = bmn < mn ? bmn : mn;
+        mx = bmx > mx ? bmx : mx;
+        nb += c;
     }
     *bad = nb;
     if (nb == n) { *lo = 0.0; *hi = 0.0; return; }

@@ -466,6 +466,12 @@ static void test_range_nonfinite(void **state)
     assert_int_equal(v.nonfinite, 4);
     ess_volume_close(&v);
 
+    float h[5] = { NAN, -INFINITY, NAN, INFINITY, NAN };
+    assert_int_equal(ess_volume_wrap(h, dims, ESS_VOXEL_F32, NULL, &v, &err), ESS_OK);
+    assert_true(v.value_min == 0.0 && v.value_max == 0.0);
+    assert_int_equal(v.nonfinite, 5);
+    ess_volume_close(&v);
+
     /* Integers have no non-finite values. */
     uint8_t b[5] = { 9, 200, 3, 3, 255 };
     assert_int_equal(ess_volume_wrap(b, dims, ESS_VOXEL_U8, NULL, &v, &err), ESS_OK);

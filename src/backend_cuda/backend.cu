@@ -81,6 +81,7 @@ static ess_status cuda_create(const ess_backend_config *cfg, void **ctx, ess_dev
     if (!c) return ess_fail(err, ESS_E_NOMEM, "cuda: out of host memory for the context");
     c->device = device;
     c->filter = cfg ? cfg->filter : ESS_FILTER_HW;
+    c->will_render = cfg ? cfg->will_render : 1;
     snprintf(c->device_name, sizeof c->device_name, "%s", info->name);
     c->total_mem = prop.totalGlobalMem;
     for (int a = 0; a < 3; a++) c->max_tex3d[a] = prop.maxTexture3D[a];

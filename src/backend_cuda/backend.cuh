@@ -40,6 +40,7 @@ typedef struct ess_cuda_grid {
 typedef struct ess_cuda_ctx {
     int device;
     ess_filter filter;
+    int will_render;           /* 0: build only, so no texture array (linear copy only) */
     char device_name[256];
     size_t total_mem;
     int max_tex3d[3];

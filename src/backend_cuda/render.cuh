@@ -39,17 +39,28 @@ struct ess_cuda_acc {
     float r, g, b, a;
 };
 
-/* Front-to-back over, with opacity correction against the one-voxel
- * reference step: a' = 1 - (1 - a)^dt. Returns 1 when the ray terminates
- * (A >= ert; ert > 1 never terminates). */
-__device__ __forceinline__ int ess_cuda_composite(ess_cuda_acc &acc, float4 s, float dt, float ert)
+/* (1 - a)^dt for the opacity correction. CUDA's powf keeps a slow path for
+ * huge/tiny results as a real call, which makes the grid kernels spill
+ * registers around it; exp2(dt*log2(x)) with the full-precision exp2f/log2f
+ * is inline and, for x in [0, 1] and moderate dt, within a few ulps of powf
+ * (x = 0 gives exp2f(-inf) = 0, as powf(0, dt) does). */
+__device__ __forceinline__ float ess_cuda_pow01(float x, float dt)
 {
-    if (!(s.w > 0.0f)) return 0;
-    float ac = dt == 1.0f ? s.w : __fsub_rn(1.0f, powf(__fsub_rn(1.0f, s.w), dt));
+    return exp2f(__fmul_rn(dt, log2f(x)));
+}
+
+/* Front-to-back over (as src/backend_omp/render.c), with opacity
+ * correction against the one-voxel reference step: a' = 1 - (1 - a)^dt.
+ * Call only for alpha > 0. Returns 1 when the ray terminates (A >= ert;
+ * ert > 1 never terminates). */
+__device__ __forceinline__ int ess_cuda_composite(ess_cuda_acc &acc, const ess_tf_sample &s, float dt,
+                                                  float ert)
+{
+    float ac = dt == 1.0f ? s.alpha : __fsub_rn(1.0f, ess_cuda_pow01(__fsub_rn(1.0f, s.alpha), dt));
     float w = __fmul_rn(__fsub_rn(1.0f, acc.a), ac);
-    acc.r = __fadd_rn(acc.r, __fmul_rn(w, s.x));
-    acc.g = __fadd_rn(acc.g, __fmul_rn(w, s.y));
-    acc.b = __fadd_rn(acc.b, __fmul_rn(w, s.z));
+    acc.r = __fadd_rn(acc.r, __fmul_rn(w, ess_lerp_rn(s.e0.x, s.e1.x, s.f)));
+    acc.g = __fadd_rn(acc.g, __fmul_rn(w, ess_lerp_rn(s.e0.y, s.e1.y, s.f)));
+    acc.b = __fadd_rn(acc.b, __fmul_rn(w, ess_lerp_rn(s.e0.z, s.e1.z, s.f)));
     acc.a = __fadd_rn(acc.a, w);
     return acc.a >= ert;
 }
@@ -77,7 +88,9 @@ __device__ __forceinline__ int ess_cuda_march_range(const S &sample, const ess_c
         float v = sample(px, py, pz);
         n++;
         if (v != v) continue;   /* NaN: contributes nothing */
-        if (ess_cuda_composite(acc, ess_tf_lookup(m.lut, m.tf, v), m.dt, m.ert)) return 1;
+        ess_tf_sample ts = ess_tf_alpha(m.lut, m.tf, v);
+        if (!(ts.alpha > 0.0f)) continue;
+        if (ess_cuda_composite(acc, ts, m.dt, m.ert)) return 1;
     }
     return 0;
 }
@@ -100,97 +113,82 @@ struct ess_cuda_grid_view {
  * its one-voxel halo. */
 /* One axis of the DDA: cell index, direction, next plane crossing. */
 struct ess_cuda_dda_axis {
-    int cell, step, cells;
-    float tnext, inv, o;
+    int cell, step, top;
+    float tnext, o, d;
 };
 
-__device__ __forceinline__ ess_cuda_dda_axis ess_cuda_dda_init(float o, float d, float p, float cell,
+/* The plane crossing of axis x's current cell (toward its step), computed
+ * from the index as (plane - o) / d, the OpenMP backend's arithmetic. */
+__device__ __forceinline__ float ess_cuda_dda_plane(const ess_cuda_dda_axis &x, float C)
+{
+    float plane = __fmul_rn((float)(x.step > 0 ? x.cell + 1 : x.cell), C);
+    return __fdiv_rn(__fsub_rn(plane, x.o), x.d);
+}
+
+__device__ __forceinline__ ess_cuda_dda_axis ess_cuda_dda_init(float o, float d, float t0, float C,
                                                               int cells)
 {
     ess_cuda_dda_axis x;
-    int c = (int)floorf(p / cell);
-    x.cell = c < 0 ? 0 : (c >= cells ? cells - 1 : c);
-    x.cells = cells;
+    float p = __fadd_rn(o, __fmul_rn(d, t0));
+    int c = (int)floorf(__fdiv_rn(p, C));
+    x.top = cells - 1;
+    x.cell = c < 0 ? 0 : (c > x.top ? x.top : c);
     x.o = o;
-    if (d > 0.0f) {
-        x.step = 1;
-        x.inv = 1.0f / d;
-        x.tnext = ((float)(x.cell + 1) * cell - o) * x.inv;
-    } else if (d < 0.0f) {
-        x.step = -1;
-        x.inv = 1.0f / d;
-        x.tnext = ((float)x.cell * cell - o) * x.inv;
-    } else {
-        x.step = 0;
-        x.inv = 0.0f;
-        x.tnext = 3.0e38f;
-    }
+    x.d = d;
+    x.step = d > 0.0f ? 1 : (d < 0.0f ? -1 : 0);
+    x.tnext = x.step ? ess_cuda_dda_plane(x, C) : __int_as_float(0x7f800000);
     return x;
 }
 
-/* Moves axis x to its next cell (the caller checked it exists). */
-__device__ __forceinline__ void ess_cuda_dda_advance(ess_cuda_dda_axis &x, float cell)
+/* Moves axis x to its next cell; when rounding put the exit plane before
+ * t1 and there is no next cell, the rest of the ray stays in this one. */
+__device__ __forceinline__ void ess_cuda_dda_advance(ess_cuda_dda_axis &x, float C)
 {
-    x.cell += x.step;
-    float plane = (float)(x.step > 0 ? x.cell + 1 : x.cell) * cell;
-    x.tnext = (plane - x.o) * x.inv;
+    int nc = x.cell + x.step;
+    if (nc < 0 || nc > x.top) {
+        x.tnext = __int_as_float(0x7f800000);
+        return;
+    }
+    x.cell = nc;
+    x.tnext = ess_cuda_dda_plane(x, C);
 }
 
-/* Grid traversal (doc/HELPERS.md): the ray is cut at the cell planes into
- * segments [ta, tb) whose boundaries neighbours share; only segments of
- * visible cells take their samples [first(ta), first(tb)). The first
- * segment starts at t_enter (first = 0), the last ends at t1, and tb never
- * falls below ta, so the segments tile the naive ray's samples exactly and
- * skipping only drops samples of cells whose whole halo range has alpha 0.
- * Plane crossings are computed from the cell index (not accumulated), and
- * a cell found an ulp off at a plane is harmless: each cell's range covers
- * its one-voxel halo. The three axes are separate variables (no array
- * indexed by the chosen axis, which would live in local memory). */
+/* Grid traversal, step for step the OpenMP backend's trace_grid: the ray is
+ * cut at the cell planes into segments [ta, tb) whose boundaries neighbours
+ * share (tb = min(plane, t1), never below ta); visible cells take the
+ * samples [first(ta), first(tb)). The segments tile the naive ray's samples,
+ * so skipping only drops samples of cells whose whole halo range has alpha
+ * 0, and CPU and GPU take the same samples. The three axes are separate
+ * variables: an array indexed by the chosen axis would live in local
+ * memory. */
 template <class S>
 __device__ __forceinline__ void ess_cuda_march_grid(const S &sample, const ess_cuda_march &m,
                                                     const ess_cuda_grid_view &g, const ess_ray &r,
-                                                    float t_enter, float t1, ess_cuda_acc &acc,
-                                                    uint32_t &n)
+                                                    float t0, float t1, ess_cuda_acc &acc, uint32_t &n)
 {
-    ess_cuda_dda_axis X = ess_cuda_dda_init(r.o[0], r.d[0], __fadd_rn(r.o[0], __fmul_rn(r.d[0], t_enter)),
-                                            g.cell, g.cells[0]);
-    ess_cuda_dda_axis Y = ess_cuda_dda_init(r.o[1], r.d[1], __fadd_rn(r.o[1], __fmul_rn(r.d[1], t_enter)),
-                                            g.cell, g.cells[1]);
-    ess_cuda_dda_axis Z = ess_cuda_dda_init(r.o[2], r.d[2], __fadd_rn(r.o[2], __fmul_rn(r.d[2], t_enter)),
-                                            g.cell, g.cells[2]);
-    const int32_t kend = ess_lattice_first(t1, t_enter, m.dt);
-    const size_t sx = (size_t)g.cells[0], sxy = sx * (size_t)g.cells[1];
-    float ta = t_enter;
-    int32_t ka = 0;
+    const float C = g.cell;
+    ess_cuda_dda_axis X = ess_cuda_dda_init(r.o[0], r.d[0], t0, C, g.cells[0]);
+    ess_cuda_dda_axis Y = ess_cuda_dda_init(r.o[1], r.d[1], t0, C, g.cells[1]);
+    ess_cuda_dda_axis Z = ess_cuda_dda_init(r.o[2], r.d[2], t0, C, g.cells[2]);
+    const size_t sy = (size_t)g.cells[0], sz = sy * (size_t)g.cells[1];
+    float ta = t0;
+    int32_t ka = 0;   /* first(ta); each segment's end is the next one's start */
     for (;;) {
-        /* The nearest plane; ties go to the lowest axis. */
-        int ax;
-        float tb;
-        if (X.tnext <= Y.tnext && X.tnext <= Z.tnext) { ax = 0; tb = X.tnext; }
-        else if (Y.tnext <= Z.tnext) { ax = 1; tb = Y.tnext; }
-        else { ax = 2; tb = Z.tnext; }
-        int nc = ax == 0 ? X.cell + X.step : (ax == 1 ? Y.cell + Y.step : Z.cell + Z.step);
-        int ncells = ax == 0 ? X.cells : (ax == 1 ? Y.cells : Z.cells);
-        int last = tb >= t1 || nc < 0 || nc >= ncells;
-        int32_t kb;
-        if (last) {
-            kb = kend;
-        } else {
-            tb = fmaxf(tb, ta);
-            kb = ess_lattice_first(tb, t_enter, m.dt);
-        }
-        if (kb > ka) {
-            size_t ci = (size_t)Z.cell * sxy + (size_t)Y.cell * sx + (size_t)X.cell;
-            if (__ldg(g.visible + ci) &&
-                ess_cuda_march_range(sample, m, r, t_enter, ka, kb, acc, n))
-                return;
-        }
-        if (last) return;
-        ka = kb;
+        /* The OpenMP backend's choice, ties included. */
+        int ax = X.tnext < Y.tnext ? (X.tnext < Z.tnext ? 0 : 2) : (Y.tnext < Z.tnext ? 1 : 2);
+        float tn = ax == 0 ? X.tnext : (ax == 1 ? Y.tnext : Z.tnext);
+        float tb = tn < t1 ? tn : t1;
+        if (tb < ta) tb = ta;
+        int32_t kb = ess_lattice_first(tb, t0, m.dt);
+        if (kb > ka && __ldg(g.visible + (size_t)Z.cell * sz + (size_t)Y.cell * sy + (size_t)X.cell) &&
+            ess_cuda_march_range(sample, m, r, t0, ka, kb, acc, n))
+            return;
+        if (tb >= t1) return;
         ta = tb;
-        if (ax == 0) ess_cuda_dda_advance(X, g.cell);
-        else if (ax == 1) ess_cuda_dda_advance(Y, g.cell);
-        else ess_cuda_dda_advance(Z, g.cell);
+        ka = kb;
+        if (ax == 0) ess_cuda_dda_advance(X, C);
+        else if (ax == 1) ess_cuda_dda_advance(Y, C);
+        else ess_cuda_dda_advance(Z, C);
     }
 }
 

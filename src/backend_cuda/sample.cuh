@@ -57,9 +57,16 @@ struct ess_sampler_hw {
     }
 };
 
-/* --filter sw: eight point fetches and float weights, exactly the CPU's
- * trilinear (doc/HELPERS.md): x = p - 1/2, clamp-to-edge corners, lerp x,
- * then y, then z, then clamp into the corners' [min, max]. */
+/* --filter sw: eight point fetches and float weights, exactly the OpenMP
+ * backend's trilinear (src/backend_omp/render.c): x = p - 1/2, floor as
+ * (int)(x + 1) - 1 (x > -1 inside the box), clamp-to-edge corners, lerp x,
+ * then y, then z; a NaN result (any NaN corner) is returned as NaN and shows
+ * nothing, as the hardware filter's does; otherwise the value is clamped
+ * into the corners' [min, max] (rounding can step outside it, and the
+ * classification's proof holds per sample only inside it). */
+__device__ __forceinline__ float ess_min2(float a, float b) { return a < b ? a : b; }
+__device__ __forceinline__ float ess_max2(float a, float b) { return a > b ? a : b; }
+
 template <typename T> struct ess_sampler_sw {
     cudaTextureObject_t t;
     int dim[3];
@@ -71,44 +78,54 @@ template <typename T> struct ess_sampler_sw {
 
     __device__ __forceinline__ float operator()(float px, float py, float pz) const
     {
-        float p[3] = {px, py, pz}, f[3];
+        const float p[3] = {__fsub_rn(px, 0.5f), __fsub_rn(py, 0.5f), __fsub_rn(pz, 0.5f)};
+        float f[3];
         int i0[3], i1[3];
 #pragma unroll
         for (int a = 0; a < 3; a++) {
-            float x = __fsub_rn(p[a], 0.5f);
-            float fx = floorf(x);
-            f[a] = __fsub_rn(x, fx);
-            int lo = (int)fx, hi = lo + 1, top = dim[a] - 1;
-            i0[a] = lo < 0 ? 0 : (lo > top ? top : lo);
-            i1[a] = hi < 0 ? 0 : (hi > top ? top : hi);
+            int i = (int)__fadd_rn(p[a], 1.0f) - 1;
+            f[a] = __fsub_rn(p[a], (float)i);
+            int top = dim[a] - 1;
+            i0[a] = i < 0 ? 0 : (i > top ? top : i);
+            i1[a] = i + 1 < 0 ? 0 : (i + 1 > top ? top : i + 1);
         }
-        float c000 = fetch(i0[0], i0[1], i0[2]), c100 = fetch(i1[0], i0[1], i0[2]);
-        float c010 = fetch(i0[0], i1[1], i0[2]), c110 = fetch(i1[0], i1[1], i0[2]);
-        float c001 = fetch(i0[0], i0[1], i1[2]), c101 = fetch(i1[0], i0[1], i1[2]);
-        float c011 = fetch(i0[0], i1[1], i1[2]), c111 = fetch(i1[0], i1[1], i1[2]);
-        float c00 = ess_lerp_rn(c000, c100, f[0]), c10 = ess_lerp_rn(c010, c110, f[0]);
-        float c01 = ess_lerp_rn(c001, c101, f[0]), c11 = ess_lerp_rn(c011, c111, f[0]);
-        float c0 = ess_lerp_rn(c00, c10, f[1]), c1 = ess_lerp_rn(c01, c11, f[1]);
-        float v = ess_lerp_rn(c0, c1, f[2]);
-        float mn = fminf(fminf(fminf(c000, c100), fminf(c010, c110)),
-                         fminf(fminf(c001, c101), fminf(c011, c111)));
-        float mx = fmaxf(fmaxf(fmaxf(c000, c100), fmaxf(c010, c110)),
-                         fmaxf(fmaxf(c001, c101), fmaxf(c011, c111)));
-        return fminf(fmaxf(v, mn), mx);
+        float v000 = fetch(i0[0], i0[1], i0[2]), v100 = fetch(i1[0], i0[1], i0[2]);
+        float v010 = fetch(i0[0], i1[1], i0[2]), v110 = fetch(i1[0], i1[1], i0[2]);
+        float v001 = fetch(i0[0], i0[1], i1[2]), v101 = fetch(i1[0], i0[1], i1[2]);
+        float v011 = fetch(i0[0], i1[1], i1[2]), v111 = fetch(i1[0], i1[1], i1[2]);
+        float a00 = ess_lerp_rn(v000, v100, f[0]), a10 = ess_lerp_rn(v010, v110, f[0]);
+        float a01 = ess_lerp_rn(v001, v101, f[0]), a11 = ess_lerp_rn(v011, v111, f[0]);
+        float b0 = ess_lerp_rn(a00, a10, f[1]), b1 = ess_lerp_rn(a01, a11, f[1]);
+        float s = ess_lerp_rn(b0, b1, f[2]);
+        if (s != s) return s;
+        float mn = ess_min2(ess_min2(ess_min2(v000, v100), ess_min2(v010, v110)),
+                            ess_min2(ess_min2(v001, v101), ess_min2(v011, v111)));
+        float mx = ess_max2(ess_max2(ess_max2(v000, v100), ess_max2(v010, v110)),
+                            ess_max2(ess_max2(v001, v101), ess_max2(v011, v111)));
+        return s < mn ? mn : (s > mx ? mx : s);
     }
 };
 
-/* TF lookup (doc/HELPERS.md): entry i = floor(pos) capped at entries-2, each
- * channel lerped with f = pos - i. Straight colour, alpha per voxel step. */
-__device__ __forceinline__ float4 ess_tf_lookup(const ess_tf_lut &l, const float4 *tab, float v)
+/* TF lookup (doc/HELPERS.md): entry i = floor(pos) capped at entries-2,
+ * each channel lerped with f = pos - i; alpha first, since most samples of
+ * a sparse volume stop there (their colour is never needed). Straight
+ * colour, alpha per one-voxel step. */
+struct ess_tf_sample {
+    float4 e0, e1;
+    float f, alpha;
+};
+
+__device__ __forceinline__ ess_tf_sample ess_tf_alpha(const ess_tf_lut &l, const float4 *tab, float v)
 {
+    ess_tf_sample s;
     float pos = ess_tf_pos(&l, v);
     uint32_t i = (uint32_t)pos;
     if (i > l.entries - 2u) i = l.entries - 2u;
-    float f = __fsub_rn(pos, (float)i);
-    float4 e0 = __ldg(tab + i), e1 = __ldg(tab + i + 1);
-    return make_float4(ess_lerp_rn(e0.x, e1.x, f), ess_lerp_rn(e0.y, e1.y, f),
-                       ess_lerp_rn(e0.z, e1.z, f), ess_lerp_rn(e0.w, e1.w, f));
+    s.f = __fsub_rn(pos, (float)i);
+    s.e0 = __ldg(tab + i);
+    s.e1 = __ldg(tab + i + 1);
+    s.alpha = ess_lerp_rn(s.e0.w, s.e1.w, s.f);
+    return s;
 }
 
 #endif

@@ -167,7 +167,7 @@ static ess_status upload(ess_cuda_ctx *c, const ess_volume *v, ess_error *err)
             p.extent = make_cudaExtent((size_t)dx, (size_t)ny, (size_t)nz);
             p.kind = cudaMemcpyHostToDevice;
             what = "cudaMemcpy3DAsync(volume slab -> array)";
-            e = cudaMemcpy3DAsync(&p, c->stream);
+            if (c->array) e = cudaMemcpy3DAsync(&p, c->stream);
             if (e == cudaSuccess && c->d_linear) {
                 what = "cudaMemcpyAsync(volume slab -> linear copy)";
                 e = cudaMemcpyAsync((char *)c->d_linear + first * es, stage[buf], (size_t)(n * es),
@@ -211,25 +211,28 @@ ess_status ess_cuda_load_volume(void *ctx, const ess_volume *vol, ess_phases *ph
 
     /* Memory first, before anything touches vol->data: a volume that cannot
      * fit is refused with the sizes, never attempted. Doubles, since
-     * dims*size can exceed 64 bits for absurd inputs. */
+     * dims*size can exceed 64 bits for absurd inputs. A rendering context
+     * needs the texture array (the linear copy is optional); a build-only
+     * one (will_render = 0) needs only the linear copy. */
     double vox = (double)vol->dims[0] * (double)vol->dims[1] * (double)vol->dims[2];
     double arr_bytes = vox * (double)es;
     size_t free_b = 0, total_b = 0;
     ESS_CU(err, cudaMemGetInfo(&free_b, &total_b), "cudaMemGetInfo(device %d)", c->device);
-    char need[32], fr[32], tot[32];
+    char need[32], res[32], fr[32], tot[32];
     if (arr_bytes + (double)ESS_CUDA_RESERVE_BYTES > (double)free_b)
         return ess_fail(err, ESS_E_NOMEM,
-                        "%s: %llux%llux%llu %s needs %s on the GPU for its 3-D texture (plus %s "
+                        "%s: %llux%llux%llu %s needs %s on the GPU for its %s (plus %s "
                         "working memory); %s has %s free of %s",
                         name, (unsigned long long)vol->dims[0], (unsigned long long)vol->dims[1],
                         (unsigned long long)vol->dims[2], type_name(vol->type),
                         ess_cuda_size_str(need, sizeof need, arr_bytes),
-                        ess_cuda_size_str(fr, sizeof fr, (double)ESS_CUDA_RESERVE_BYTES),
+                        c->will_render ? "3-D texture" : "voxels",
+                        ess_cuda_size_str(res, sizeof res, (double)ESS_CUDA_RESERVE_BYTES),
                         c->device_name, ess_cuda_size_str(fr, sizeof fr, (double)free_b),
                         ess_cuda_size_str(tot, sizeof tot, (double)total_b));
     static const char axis[3] = {'x', 'y', 'z'};
     for (int a = 0; a < 3; a++)
-        if (vol->dims[a] > (uint64_t)c->max_tex3d[a])
+        if (c->will_render && vol->dims[a] > (uint64_t)c->max_tex3d[a])
             return ess_fail(err, ESS_E_BACKEND,
                             "%s: %c axis of %llu voxels exceeds the 3-D texture limit %d of %s", name,
                             axis[a], (unsigned long long)vol->dims[a], c->max_tex3d[a],
@@ -243,47 +246,63 @@ ess_status ess_cuda_load_volume(void *ctx, const ess_volume *vol, ess_phases *ph
     c->hw_scale = hw_scale_of(dtype);
 
     double t0 = ess_cuda_now_ms();
-    cudaChannelFormatDesc fd = channel_of(dtype);
-    cudaExtent ext = make_cudaExtent((size_t)c->dims[0], (size_t)c->dims[1], (size_t)c->dims[2]);
-    cudaError_t e = cudaMalloc3DArray(&c->array, &fd, ext, 0);
-    if (e != cudaSuccess) {
-        c->array = NULL;
-        st = ess_cuda_fail(err, e, "cudaMalloc3DArray(%s, %s)", name,
-                           ess_cuda_size_str(need, sizeof need, arr_bytes));
-        ess_cuda_free_volume(c);
-        return st;
+    cudaError_t e;
+    if (c->will_render) {
+        cudaChannelFormatDesc fd = channel_of(dtype);
+        cudaExtent ext = make_cudaExtent((size_t)c->dims[0], (size_t)c->dims[1], (size_t)c->dims[2]);
+        e = cudaMalloc3DArray(&c->array, &fd, ext, 0);
+        if (e != cudaSuccess) {
+            c->array = NULL;
+            st = ess_cuda_fail(err, e, "cudaMalloc3DArray(%s, %s)", name,
+                               ess_cuda_size_str(need, sizeof need, arr_bytes));
+            ess_cuda_free_volume(c);
+            return st;
+        }
     }
 
-    /* The linear copy only where it leaves the reserve free; a failure to
-     * get it is not an error (the texture path computes the same). */
+    /* The linear copy: required without the array; with it, only where it
+     * leaves the reserve free, and a failure to get it is not an error (the
+     * texture path computes the same). ESSBENCH_CUDA_LINEAR=0 turns it off
+     * (tests use it to run the texture path). */
     const char *lin_env = getenv("ESSBENCH_CUDA_LINEAR");
-    int want_linear = !(lin_env && strcmp(lin_env, "0") == 0);
+    int want_linear = !c->will_render || !(lin_env && strcmp(lin_env, "0") == 0);
     if (want_linear && cudaMemGetInfo(&free_b, &total_b) == cudaSuccess &&
-        arr_bytes + (double)ESS_CUDA_RESERVE_BYTES <= (double)free_b) {
-        if (cudaMalloc(&c->d_linear, (size_t)arr_bytes) != cudaSuccess) c->d_linear = NULL;
+        (!c->will_render || arr_bytes + (double)ESS_CUDA_RESERVE_BYTES <= (double)free_b)) {
+        e = cudaMalloc(&c->d_linear, (size_t)arr_bytes);
+        if (e != cudaSuccess) {
+            c->d_linear = NULL;
+            if (!c->will_render) {
+                st = ess_cuda_fail(err, e, "cudaMalloc(%s voxels %s)", name,
+                                   ess_cuda_size_str(need, sizeof need, arr_bytes));
+                ess_cuda_free_volume(c);
+                return st;
+            }
+        }
     }
     (void)cudaGetLastError();
 
-    cudaResourceDesc rd;
-    memset(&rd, 0, sizeof rd);
-    rd.resType = cudaResourceTypeArray;
-    rd.res.array.array = c->array;
-    cudaTextureDesc td;
-    memset(&td, 0, sizeof td);
-    for (int a = 0; a < 3; a++) td.addressMode[a] = cudaAddressModeClamp;
-    td.normalizedCoords = 0;
-    td.filterMode = cudaFilterModeLinear;
-    td.readMode = dtype == ESS_VOXEL_F32 ? cudaReadModeElementType : cudaReadModeNormalizedFloat;
-    e = cudaCreateTextureObject(&c->tex_filter, &rd, &td, NULL);
-    if (e == cudaSuccess) {
-        td.filterMode = cudaFilterModePoint;
-        td.readMode = cudaReadModeElementType;
-        e = cudaCreateTextureObject(&c->tex_point, &rd, &td, NULL);
-    }
-    if (e != cudaSuccess) {
-        st = ess_cuda_fail(err, e, "cudaCreateTextureObject(%s)", name);
-        ess_cuda_free_volume(c);
-        return st;
+    if (c->array) {
+        cudaResourceDesc rd;
+        memset(&rd, 0, sizeof rd);
+        rd.resType = cudaResourceTypeArray;
+        rd.res.array.array = c->array;
+        cudaTextureDesc td;
+        memset(&td, 0, sizeof td);
+        for (int a = 0; a < 3; a++) td.addressMode[a] = cudaAddressModeClamp;
+        td.normalizedCoords = 0;
+        td.filterMode = cudaFilterModeLinear;
+        td.readMode = dtype == ESS_VOXEL_F32 ? cudaReadModeElementType : cudaReadModeNormalizedFloat;
+        e = cudaCreateTextureObject(&c->tex_filter, &rd, &td, NULL);
+        if (e == cudaSuccess) {
+            td.filterMode = cudaFilterModePoint;
+            td.readMode = cudaReadModeElementType;
+            e = cudaCreateTextureObject(&c->tex_point, &rd, &td, NULL);
+        }
+        if (e != cudaSuccess) {
+            st = ess_cuda_fail(err, e, "cudaCreateTextureObject(%s)", name);
+            ess_cuda_free_volume(c);
+            return st;
+        }
     }
 
     st = upload(c, vol, err);

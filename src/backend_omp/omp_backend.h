@@ -13,7 +13,9 @@ typedef struct omp_ctx {
     const ess_volume *vol;
     int32_t dims[3];
     uint64_t stride_y, stride_z;   /* voxels per row, per slice */
-    float *voxels;                 /* the volume as float: what every sample reads */
+    const void *sample_data;       /* what the renderer samples: the volume itself, or */
+    ess_voxel_type sample_type;    /* ... for float64 a float32 copy (voxels) */
+    float *voxels;
     float *table;                  /* baked TF, entries*4 */
     uint32_t *alpha_prefix;        /* entries+1 running counts of alpha > 0 */
     ess_tf_lut lut;

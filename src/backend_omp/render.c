@@ -17,77 +17,113 @@ typedef struct accum {
     uint64_t samples;
 } accum;
 
-/* Software trilinear with clamp-to-edge at voxel centres (index + 0.5). */
-static inline float sample_volume(const omp_ctx *c, float px, float py, float pz)
+/* Plain comparisons (one instruction each); NaN never reaches them. */
+static inline float min2(float a, float b) { return a < b ? a : b; }
+static inline float max2(float a, float b) { return a > b ? a : b; }
+static inline float min8(float a, float b, float c, float d, float e, float f, float g, float h)
 {
-    const float p[3] = {px - 0.5f, py - 0.5f, pz - 0.5f};
-    int32_t i0[3], i1[3];
-    float f[3];
-    for (int a = 0; a < 3; a++) {
-        /* p > -1 inside the box, so truncation after +1 is floor. */
-        int32_t i = (int32_t)(p[a] + 1.0f) - 1;
-        f[a] = p[a] - (float)i;
-        int32_t top = c->dims[a] - 1;
-        i0[a] = i < 0 ? 0 : (i > top ? top : i);
-        i1[a] = i + 1 < 0 ? 0 : (i + 1 > top ? top : i + 1);
-    }
-    const float *v = c->voxels;
-    const uint64_t y0 = (uint64_t)i0[1] * c->stride_y, y1 = (uint64_t)i1[1] * c->stride_y;
-    const uint64_t z0 = (uint64_t)i0[2] * c->stride_z, z1 = (uint64_t)i1[2] * c->stride_z;
-    float v000 = v[z0 + y0 + i0[0]], v100 = v[z0 + y0 + i1[0]];
-    float v010 = v[z0 + y1 + i0[0]], v110 = v[z0 + y1 + i1[0]];
-    float v001 = v[z1 + y0 + i0[0]], v101 = v[z1 + y0 + i1[0]];
-    float v011 = v[z1 + y1 + i0[0]], v111 = v[z1 + y1 + i1[0]];
-    float a00 = v000 + f[0] * (v100 - v000), a10 = v010 + f[0] * (v110 - v010);
-    float a01 = v001 + f[0] * (v101 - v001), a11 = v011 + f[0] * (v111 - v011);
-    float b0 = a00 + f[1] * (a10 - a00), b1 = a01 + f[1] * (a11 - a01);
-    float s = b0 + f[2] * (b1 - b0);
-    /* Keep s inside the corners' range (rounding can step out of it), which
-     * is what makes the classification's proof hold sample by sample. */
-    float mn = fminf(fminf(fminf(v000, v100), fminf(v010, v110)), fminf(fminf(v001, v101), fminf(v011, v111)));
-    float mx = fmaxf(fmaxf(fmaxf(v000, v100), fmaxf(v010, v110)), fmaxf(fmaxf(v001, v101), fmaxf(v011, v111)));
-    return fminf(fmaxf(s, mn), mx);
+    return min2(min2(min2(a, b), min2(c, d)), min2(min2(e, f), min2(g, h)));
+}
+static inline float max8(float a, float b, float c, float d, float e, float f, float g, float h)
+{
+    return max2(max2(max2(a, b), max2(c, d)), max2(max2(e, f), max2(g, h)));
 }
 
-/* Samples k0..k1-1 of the ray; returns 1 once early ray termination fires. */
-static inline int march(const omp_ctx *c, const ess_ray *r, float t_enter, float dt, float ert,
-                        int32_t k0, int32_t k1, accum *acc)
-{
-    const ess_tf_lut *lut = &c->lut;
-    const uint32_t top = lut->entries - 2u;
-    for (int32_t k = k0; k < k1; k++) {
-        float t = ess_lattice_t(k, t_enter, dt);
-        float s = sample_volume(c, r->o[0] + r->d[0] * t, r->o[1] + r->d[1] * t, r->o[2] + r->d[2] * t);
-        acc->samples++;
-        if (s != s) continue; /* an all-NaN footprint shows nothing */
-        float pos = ess_tf_pos(lut, s);
-        uint32_t i = (uint32_t)pos;
-        if (i > top) i = top;
-        float f = pos - (float)i;
-        const float *e = lut->rgba + 4u * i;
-        float alpha = e[3] + f * (e[7] - e[3]);
-        if (!(alpha > 0.0f)) continue;
-        float a = dt == 1.0f ? alpha : 1.0f - powf(1.0f - alpha, dt);
-        float w = (1.0f - acc->rgba[3]) * a;
-        acc->rgba[0] += w * (e[0] + f * (e[4] - e[0]));
-        acc->rgba[1] += w * (e[1] + f * (e[5] - e[1]));
-        acc->rgba[2] += w * (e[2] + f * (e[6] - e[2]));
-        acc->rgba[3] += w;
-        if (acc->rgba[3] >= ert) return 1;
+/* Software trilinear with clamp-to-edge at voxel centres (index + 0.5),
+ * reading the voxels in their stored type (a uint8 volume keeps a quarter
+ * of the cache footprint of a float copy), then the TF and compositing.
+ * Instantiated once per voxel type; returns 1 once early ray termination
+ * fires. */
+#define DEFINE_MARCH(SUFFIX, T)                                                                         \
+    static inline float sample_##SUFFIX(const omp_ctx *c, const T *v, float px, float py, float pz)    \
+    {                                                                                                   \
+        const float p[3] = {px - 0.5f, py - 0.5f, pz - 0.5f};                                           \
+        int32_t i0[3], i1[3];                                                                           \
+        float f[3];                                                                                     \
+        for (int a = 0; a < 3; a++) {                                                                   \
+            /* p > -1 inside the box, so truncation after +1 is floor. */                               \
+            int32_t i = (int32_t)(p[a] + 1.0f) - 1;                                                     \
+            f[a] = p[a] - (float)i;                                                                     \
+            int32_t top = c->dims[a] - 1;                                                               \
+            /* samples lie in the box, so i >= -1 and i <= top */                                       \
+            i0[a] = i < 0 ? 0 : (i > top ? top : i);                                                    \
+            i1[a] = i + 1 > top ? top : i + 1;                                                          \
+        }                                                                                               \
+        const uint64_t y0 = (uint64_t)i0[1] * c->stride_y, y1 = (uint64_t)i1[1] * c->stride_y;          \
+        const uint64_t z0 = (uint64_t)i0[2] * c->stride_z, z1 = (uint64_t)i1[2] * c->stride_z;          \
+        float v000 = (float)v[z0 + y0 + i0[0]], v100 = (float)v[z0 + y0 + i1[0]];                       \
+        float v010 = (float)v[z0 + y1 + i0[0]], v110 = (float)v[z0 + y1 + i1[0]];                       \
+        float v001 = (float)v[z1 + y0 + i0[0]], v101 = (float)v[z1 + y0 + i1[0]];                       \
+        float v011 = (float)v[z1 + y1 + i0[0]], v111 = (float)v[z1 + y1 + i1[0]];                       \
+        float a00 = v000 + f[0] * (v100 - v000), a10 = v010 + f[0] * (v110 - v010);                    \
+        float a01 = v001 + f[0] * (v101 - v001), a11 = v011 + f[0] * (v111 - v011);                    \
+        float b0 = a00 + f[1] * (a10 - a00), b1 = a01 + f[1] * (a11 - a01);                            \
+        float s = b0 + f[2] * (b1 - b0);                                                                \
+        /* A NaN corner makes s NaN (even at weight 0): such samples show                               \
+         * nothing, so the clamp below only sees non-NaN corners. */                                    \
+        if (s != s) return s;                                                                           \
+        /* Keep s inside the corners' range (rounding can step out of it):                              \
+         * this is what makes the classification's proof hold per sample. */                            \
+        float mn = min8(v000, v100, v010, v110, v001, v101, v011, v111);                               \
+        float mx = max8(v000, v100, v010, v110, v001, v101, v011, v111);                               \
+        return s < mn ? mn : (s > mx ? mx : s);                                                         \
+    }                                                                                                   \
+    static int march_##SUFFIX(const omp_ctx *c, const ess_ray *r, float t_enter, float dt, float ert,  \
+                              int32_t k0, int32_t k1, accum *acc)                                       \
+    {                                                                                                   \
+        const T *vox = (const T *)c->sample_data;                                                       \
+        const ess_tf_lut *lut = &c->lut;                                                                \
+        const uint32_t top = lut->entries - 2u;                                                         \
+        float rgba[4] = {acc->rgba[0], acc->rgba[1], acc->rgba[2], acc->rgba[3]};                       \
+        int done = 0;                                                                                   \
+        if (k1 > k0) acc->samples += (uint64_t)(k1 - k0);                                               \
+        for (int32_t k = k0; k < k1; k++) {                                                             \
+            float t = ess_lattice_t(k, t_enter, dt);                                                    \
+            float s = sample_##SUFFIX(c, vox, r->o[0] + r->d[0] * t, r->o[1] + r->d[1] * t,             \
+                                      r->o[2] + r->d[2] * t);                                           \
+            if (s != s) continue;                                                                       \
+            float pos = ess_tf_pos(lut, s);                                                             \
+            uint32_t i = (uint32_t)pos;                                                                 \
+            if (i > top) i = top;                                                                       \
+            float fr = pos - (float)i;                                                                  \
+            const float *e = lut->rgba + 4u * i;                                                        \
+            float alpha = e[3] + fr * (e[7] - e[3]);                                                    \
+            if (!(alpha > 0.0f)) continue;                                                              \
+            float a = dt == 1.0f ? alpha : 1.0f - powf(1.0f - alpha, dt);                               \
+            float w = (1.0f - rgba[3]) * a;                                                             \
+            rgba[0] += w * (e[0] + fr * (e[4] - e[0]));                                                 \
+            rgba[1] += w * (e[1] + fr * (e[5] - e[1]));                                                 \
+            rgba[2] += w * (e[2] + fr * (e[6] - e[2]));                                                 \
+            rgba[3] += w;                                                                               \
+            if (rgba[3] >= ert) {                                                                       \
+                /* the samples after this one were never taken */                                       \
+                acc->samples -= (uint64_t)(k1 - k - 1);                                                 \
+                done = 1;                                                                               \
+                break;                                                                                  \
+            }                                                                                           \
+        }                                                                                               \
+        for (int ch = 0; ch < 4; ch++) acc->rgba[ch] = rgba[ch];                                        \
+        return done;                                                                                    \
     }
-    return 0;
-}
 
-static void trace_naive(const omp_ctx *c, const ess_ray *r, float t0, float t1, float dt, float ert,
-                        accum *acc)
+DEFINE_MARCH(u8, uint8_t)
+DEFINE_MARCH(u16, uint16_t)
+DEFINE_MARCH(i16, int16_t)
+DEFINE_MARCH(f32, float)
+
+typedef int (*march_fn)(const omp_ctx *c, const ess_ray *r, float t_enter, float dt, float ert, int32_t k0,
+                        int32_t k1, accum *acc);
+
+static void trace_naive(const omp_ctx *c, march_fn march, const ess_ray *r, float t0, float t1, float dt,
+                        float ert, accum *acc)
 {
     march(c, r, t0, dt, ert, 0, ess_lattice_first(t1, t0, dt), acc);
 }
 
 /* 3-D DDA over the macro cells; segment ends are shared between neighbours
  * so the visible segments' samples are exactly the lattice's. */
-static void trace_grid(const omp_ctx *c, const ess_grid *g, const ess_ray *r, float t0, float t1,
-                       float dt, float ert, accum *acc)
+static void trace_grid(const omp_ctx *c, march_fn march, const ess_grid *g, const ess_ray *r, float t0,
+                       float t1, float dt, float ert, accum *acc)
 {
     const float C = (float)g->cell;
     int32_t cell[3], step[3];
@@ -137,7 +173,11 @@ ess_status omp_render(void *ctx, const ess_camera *cam, const ess_render_params 
                       ess_frame_result *res, ess_error *err)
 {
     omp_ctx *c = ctx;
-    if (!c->voxels) return ess_fail(err, ESS_E_INTERNAL, "omp: render before use_accel");
+    if (!c->sample_data) return ess_fail(err, ESS_E_INTERNAL, "omp: render before use_accel");
+    march_fn march = c->sample_type == ESS_VOXEL_U8    ? march_u8
+                     : c->sample_type == ESS_VOXEL_U16 ? march_u16
+                     : c->sample_type == ESS_VOXEL_I16 ? march_i16
+                                                       : march_f32;
     const ess_accel *accel = c->accel;
     const int kind = accel ? (int)accel->kind : ESS_STRUCT_NAIVE;
     const float dt = rp->step, ert = rp->ert;
@@ -157,9 +197,9 @@ ess_status omp_render(void *ctx, const ess_camera *cam, const ess_render_params 
                 float t0, t1;
                 if (ess_ray_box(&r, lo, cam->dims, &t0, &t1)) {
                     if (kind == ESS_STRUCT_GRID)
-                        trace_grid(c, &accel->grid, &r, t0, t1, dt, ert, &acc);
+                        trace_grid(c, march, &accel->grid, &r, t0, t1, dt, ert, &acc);
                     else
-                        trace_naive(c, &r, t0, t1, dt, ert, &acc);
+                        trace_naive(c, march, &r, t0, t1, dt, ert, &acc);
                 }
                 samples += acc.samples;
                 if (rgba) memcpy(rgba + 4 * ((size_t)py * W + px), acc.rgba, sizeof acc.rgba);

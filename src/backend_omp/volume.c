@@ -18,22 +18,30 @@ void omp_row_to_float(const ess_volume *vol, uint64_t i, uint64_t n, float *out)
     }
 }
 
-/* Classification and grid building read the native voxels; only rendering
- * needs the float copy, made here on first use ("upload"). */
+/* The renderer samples the stored voxels directly (uint8, uint16, int16,
+ * float32); only float64, which it would have to narrow per sample, gets a
+ * float32 copy, made here on first use ("upload"). */
 ess_status omp_ensure_voxels(omp_ctx *c, ess_phases *ph, ess_error *err)
 {
-    if (c->voxels) return ESS_OK;
+    if (c->sample_data) return ESS_OK;
     if (!c->vol) return ess_fail(err, ESS_E_INTERNAL, "omp: no volume loaded");
     const ess_volume *vol = c->vol;
+    if (vol->type != ESS_VOXEL_F64) {
+        c->sample_data = vol->data;
+        c->sample_type = vol->type;
+        return ESS_OK;
+    }
     double t0 = omp_now_ms();
     c->voxels = malloc(vol->voxels * sizeof(float));
     if (!c->voxels)
-        return ess_fail(err, ESS_E_NOMEM, "omp: cannot allocate %.2f GiB for the float volume",
+        return ess_fail(err, ESS_E_NOMEM, "omp: cannot allocate %.2f GiB for a float32 copy of the volume",
                         (double)vol->voxels * 4.0 / (1u << 30));
     int64_t rows = (int64_t)(vol->dims[1] * vol->dims[2]);
 #pragma omp parallel for schedule(static)
     for (int64_t r = 0; r < rows; r++)
         omp_row_to_float(vol, (uint64_t)r * vol->dims[0], vol->dims[0], c->voxels + (uint64_t)r * vol->dims[0]);
+    c->sample_data = c->voxels;
+    c->sample_type = ESS_VOXEL_F32;
     ess_phases_add(ph, "upload", omp_now_ms() - t0);
     return ESS_OK;
 }
@@ -51,6 +59,7 @@ ess_status omp_load_volume(void *ctx, const ess_volume *vol, ess_phases *ph, ess
     c->stride_z = vol->dims[0] * vol->dims[1];
     free(c->voxels);
     c->voxels = NULL;
+    c->sample_data = NULL;
     c->vol = vol;
     return c->will_render ? omp_ensure_voxels(c, ph, err) : ESS_OK;
 }

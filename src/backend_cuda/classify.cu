@@ -1,0 +1,266 @@
+/* classify: the 27-neighbourhood occupancy of include/essbench/classify.h on
+ * the GPU, with the occupied-voxel and non-empty-brick counts.
+ *
+ * A block of 32x8 threads owns a 32x8 column of voxels and walks it through
+ * a z-run of CL_ZR planes. Each plane of the tile plus its one-voxel halo
+ * (34x10, clamped at the border) goes through shared memory (double
+ * buffered: one barrier per plane); each thread folds its 3x3 in-plane
+ * neighbourhood into a min/max and keeps the last three planes' in
+ * registers, so a voxel costs one global load (plus halo) instead of 27.
+ * A warp is one row of 32 voxels: its ballot is directly the 32-bit word of
+ * the (optional) bit mask, its popcount the occupied count, and its four
+ * byte lanes the four 8^3 bricks the row crosses. */
+#include <stdlib.h>
+#include <string.h>
+
+#include "backend.cuh"
+#include "sample.cuh"
+
+#define CL_TX 32
+#define CL_TY 8
+#define CL_ZR 32   /* multiple of 8: z-runs start on brick boundaries */
+#define CL_TILE ((CL_TX + 2) * (CL_TY + 2))
+#define CL_THREADS (CL_TX * CL_TY)
+#define CL_PER_THREAD ((CL_TILE + CL_THREADS - 1) / CL_THREADS)
+
+struct classify_args {
+    int dx, dy, dz;
+    ess_tf_lut lut;
+    const uint32_t *prefix;
+    uint32_t *maskbits;          /* NULL: no mask */
+    uint32_t words_per_row;
+    unsigned long long *counters; /* [0] occupied voxels, [1] non-empty bricks */
+};
+
+/* The range test. For uint8 the 256 possible ends are looked up in shared
+ * tables made with the same float arithmetic as ess_tf_range_visible, so the
+ * result is identical; the other types call it directly. */
+template <typename T> struct range_test {
+    __device__ __forceinline__ void init(const classify_args &) {}
+    __device__ __forceinline__ int operator()(const classify_args &a, T mn, T mx) const
+    {
+        return ess_tf_range_visible(&a.lut, a.prefix, (float)mn, (float)mx);
+    }
+};
+template <> struct range_test<float> {
+    __device__ __forceinline__ void init(const classify_args &) {}
+    __device__ __forceinline__ int operator()(const classify_args &a, float mn, float mx) const
+    {
+        /* NaN min: the neighbourhood held only NaN, which is never occupied. */
+        return mn == mn && ess_tf_range_visible(&a.lut, a.prefix, mn, mx);
+    }
+};
+template <> struct range_test<unsigned char> {
+    uint32_t *lo_count, *hi_count;
+    __device__ __forceinline__ void init(const classify_args &a)
+    {
+        for (int v = threadIdx.y * CL_TX + threadIdx.x; v < 256; v += CL_THREADS) {
+            float p = ess_tf_pos(&a.lut, (float)v);
+            uint32_t i0 = (uint32_t)p, i1 = (uint32_t)p;
+            if ((float)i1 < p) i1++;
+            lo_count[v] = a.prefix[i0];
+            hi_count[v] = a.prefix[i1 + 1];
+        }
+    }
+    __device__ __forceinline__ int operator()(const classify_args &, unsigned char mn,
+                                              unsigned char mx) const
+    {
+        return hi_count[mx] - lo_count[mn] > 0;
+    }
+};
+
+template <typename T, class R>
+__global__ void __launch_bounds__(CL_THREADS) classify_kernel(R rd, classify_args a)
+{
+    __shared__ T tile[2][CL_TY + 2][CL_TX + 2];
+    __shared__ unsigned bricks_sh;
+    __shared__ uint32_t lut_sh[2][256];
+
+    const int tx = threadIdx.x, ty = threadIdx.y, tid = ty * CL_TX + tx, lane = tid & 31;
+    const int x0 = blockIdx.x * CL_TX, y0 = blockIdx.y * CL_TY;
+    const int x = x0 + tx, y = y0 + ty;
+    const int z0 = blockIdx.z * CL_ZR;
+    const int z1 = min(z0 + CL_ZR, a.dz);   /* exclusive */
+    const bool inside = x < a.dx && y < a.dy;
+
+    range_test<T> test;
+    if constexpr (sizeof(T) == 1) {
+        test.lo_count = lut_sh[0];
+        test.hi_count = lut_sh[1];
+    }
+    test.init(a);
+    if (tid == 0) bricks_sh = 0u;
+
+    /* This thread's share of the halo tile: clamped coordinates, fixed for
+     * every plane. */
+    int gx[CL_PER_THREAD], gy[CL_PER_THREAD], sx[CL_PER_THREAD], sy[CL_PER_THREAD];
+#pragma unroll
+    for (int j = 0; j < CL_PER_THREAD; j++) {
+        int i = tid + j * CL_THREADS;
+        int lx = i % (CL_TX + 2), ly = i / (CL_TX + 2);
+        sx[j] = lx;
+        sy[j] = ly;
+        gx[j] = min(max(x0 - 1 + lx, 0), a.dx - 1);
+        gy[j] = min(max(y0 - 1 + ly, 0), a.dy - 1);
+    }
+
+    T pn = T(0), px = T(0), qn = T(0), qx = T(0);   /* in-plane min/max of planes z-1, z */
+    unsigned long long occupied = 0;
+    unsigned warp_bricks = 0u, block_bricks = 0u;
+    for (int zi = z0 - 1, plane = 0; zi <= z1; zi++, plane++) {
+        const int b = plane & 1;
+        const int gz = min(max(zi, 0), a.dz - 1);
+#pragma unroll
+        for (int j = 0; j < CL_PER_THREAD; j++)
+            if (tid + j * CL_THREADS < CL_TILE) tile[b][sy[j]][sx[j]] = rd.at(gx[j], gy[j], gz);
+        __syncthreads();
+
+        T cn = tile[b][ty][tx], cx = cn;
+#pragma unroll
+        for (int yy = 0; yy < 3; yy++)
+#pragma unroll
+            for (int xx = 0; xx < 3; xx++) {
+                T v = tile[b][ty + yy][tx + xx];
+                cn = ess_vmin<T>(cn, v);
+                cx = ess_vmax<T>(cx, v);
+            }
+
+        if (plane >= 2) {
+            const int z = zi - 1;
+            T mn = ess_vmin<T>(ess_vmin<T>(pn, qn), cn);
+            T mx = ess_vmax<T>(ess_vmax<T>(px, qx), cx);
+            int occ = inside && test(a, mn, mx);
+            unsigned bal = __ballot_sync(0xffffffffu, occ);
+            if (lane == 0) {
+                occupied += (unsigned long long)__popc(bal);
+                if (a.maskbits && y < a.dy)
+                    a.maskbits[((size_t)z * (size_t)a.dy + (size_t)y) * a.words_per_row + blockIdx.x] = bal;
+            }
+            warp_bricks |= ((bal & 0x000000ffu) ? 1u : 0u) | ((bal & 0x0000ff00u) ? 2u : 0u) |
+                           ((bal & 0x00ff0000u) ? 4u : 0u) | ((bal & 0xff000000u) ? 8u : 0u);
+            /* End of a brick layer (uniform across the block). */
+            if (((z + 1) & 7) == 0 || z == z1 - 1) {
+                if (lane == 0 && warp_bricks) atomicOr(&bricks_sh, warp_bricks);
+                warp_bricks = 0u;
+                __syncthreads();
+                if (tid == 0) {
+                    block_bricks += (unsigned)__popc(bricks_sh);
+                    bricks_sh = 0u;
+                }
+            }
+        }
+        pn = qn;
+        px = qx;
+        qn = cn;
+        qx = cx;
+    }
+    if (lane == 0 && occupied) atomicAdd(&a.counters[0], occupied);
+    if (tid == 0 && block_bricks) atomicAdd(&a.counters[1], (unsigned long long)block_bricks);
+}
+
+template <typename T>
+static ess_status launch_classify(ess_cuda_ctx *c, const classify_args &a, ess_error *err)
+{
+    dim3 block(CL_TX, CL_TY, 1);
+    dim3 grid((unsigned)((a.dx + CL_TX - 1) / CL_TX), (unsigned)((a.dy + CL_TY - 1) / CL_TY),
+              (unsigned)((a.dz + CL_ZR - 1) / CL_ZR));
+    if (c->d_linear) {
+        ess_linear_reader<T> rd = {(const T *)c->d_linear, a.dx, a.dy};
+        classify_kernel<T, ess_linear_reader<T>><<<grid, block, 0, c->stream>>>(rd, a);
+    } else {
+        ess_texture_reader<T> rd = {c->tex_point};
+        classify_kernel<T, ess_texture_reader<T>><<<grid, block, 0, c->stream>>>(rd, a);
+    }
+    ESS_CU_LAUNCH(err, "classify kernel");
+    return ESS_OK;
+}
+
+void ess_cuda_free_classify(ess_cuda_ctx *c)
+{
+    if (c->d_maskbits) cudaFree(c->d_maskbits);
+    c->d_maskbits = NULL;
+    c->maskbits_cap = 0;
+}
+
+ess_status ess_cuda_classify(void *ctx, uint8_t *mask, ess_classify_result *res, ess_phases *ph,
+                             ess_error *err)
+{
+    ess_cuda_ctx *c = (ess_cuda_ctx *)ctx;
+    ess_status st = ess_cuda_enter(c, err);
+    if (st) return st;
+    if (!c->vol || !c->have_tf)
+        return ess_fail(err, ESS_E_INTERNAL, "cuda classify: called before load_volume/set_tf");
+
+    classify_args a;
+    a.dx = c->dims[0];
+    a.dy = c->dims[1];
+    a.dz = c->dims[2];
+    a.lut = c->lut;
+    a.prefix = c->d_prefix;
+    a.counters = c->d_counters;
+    a.words_per_row = (uint32_t)((a.dx + 31) / 32);
+    a.maskbits = NULL;
+    size_t words = (size_t)a.words_per_row * (size_t)a.dy * (size_t)a.dz;
+    if (mask) {
+        st = ess_cuda_reserve((void **)&c->d_maskbits, &c->maskbits_cap, words * sizeof(uint32_t),
+                              "occupancy bit mask", err);
+        if (st) return st;
+        a.maskbits = c->d_maskbits;
+    }
+    if ((a.dy + CL_TY - 1) / CL_TY > 65535 || (a.dz + CL_ZR - 1) / CL_ZR > 65535)
+        return ess_fail(err, ESS_E_BACKEND, "cuda classify: volume too tall for the launch grid");
+
+    ESS_CU(err, cudaMemsetAsync(c->d_counters, 0, 2 * sizeof(unsigned long long), c->stream),
+           "cudaMemsetAsync(classify counters)");
+    ESS_CU(err, cudaEventRecord(c->ev0, c->stream), "cudaEventRecord(classify start)");
+    switch (c->dtype) {
+    case ESS_VOXEL_U8: st = launch_classify<unsigned char>(c, a, err); break;
+    case ESS_VOXEL_U16: st = launch_classify<unsigned short>(c, a, err); break;
+    case ESS_VOXEL_I16: st = launch_classify<short>(c, a, err); break;
+    default: st = launch_classify<float>(c, a, err); break;
+    }
+    if (st) return st;
+    ESS_CU(err, cudaEventRecord(c->ev1, c->stream), "cudaEventRecord(classify end)");
+    double ms = 0.0;
+    st = ess_cuda_elapsed(c, "classify kernel", &ms, err);
+    if (st) return st;
+    ess_phases_add(ph, "classify", ms);
+
+    unsigned long long cnt[2];
+    ESS_CU(err, cudaMemcpy(cnt, c->d_counters, sizeof cnt, cudaMemcpyDeviceToHost),
+           "cudaMemcpy(classify counters)");
+    if (res) {
+        res->occupied_voxels = cnt[0];
+        res->nonempty_bricks = cnt[1];
+        res->bricks = (uint64_t)((a.dx + 7) / 8) * (uint64_t)((a.dy + 7) / 8) * (uint64_t)((a.dz + 7) / 8);
+    }
+
+    if (mask) {
+        /* Bits to bytes on the host, one z-slab at a time through a bounded
+         * buffer. */
+        double t0 = ess_cuda_now_ms();
+        size_t row_words = a.words_per_row, slab_rows = ((size_t)16 << 20) / (row_words * 4);
+        if (slab_rows == 0) slab_rows = 1;
+        size_t rows = (size_t)a.dy * (size_t)a.dz;
+        if (slab_rows > rows) slab_rows = rows;
+        uint32_t *hb = (uint32_t *)malloc(slab_rows * row_words * sizeof(uint32_t));
+        if (!hb) return ess_fail(err, ESS_E_NOMEM, "cuda classify: out of host memory for the mask");
+        for (size_t r0 = 0; r0 < rows; r0 += slab_rows) {
+            size_t nr = rows - r0 < slab_rows ? rows - r0 : slab_rows;
+            cudaError_t e = cudaMemcpy(hb, c->d_maskbits + r0 * row_words, nr * row_words * 4,
+                                       cudaMemcpyDeviceToHost);
+            if (e != cudaSuccess) {
+                free(hb);
+                return ess_cuda_fail(err, e, "cudaMemcpy(occupancy mask rows %zu..%zu)", r0, r0 + nr);
+            }
+            for (size_t r = 0; r < nr; r++) {
+                uint8_t *dst = mask + (r0 + r) * (size_t)a.dx;
+                const uint32_t *src = hb + r * row_words;
+                for (int xx = 0; xx < a.dx; xx++) dst[xx] = (uint8_t)((src[xx >> 5] >> (xx & 31)) & 1u);
+            }
+        }
+        free(hb);
+        ess_phases_add(ph, "mask download", ess_cuda_now_ms() - t0);
+    }
+    return ESS_OK;
+}

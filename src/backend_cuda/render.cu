@@ -1,0 +1,219 @@
+/* use_accel and render: one thread per pixel, naive or grid traversal over
+ * the shared helpers of render.cuh, one kernel per (sampler, traversal).
+ *
+ * A block is 16x8 pixels, each of its four warps an 8x4 tile: rays of a warp
+ * stay close, so they fetch neighbouring texels and leave a grid cell at
+ * nearly the same sample. The per-frame sample count is summed per warp
+ * with shuffles and added with one atomic per warp. */
+#include <stdlib.h>
+#include <string.h>
+
+#include "backend.cuh"
+#include "render.cuh"
+
+#define RD_BX 16
+#define RD_BY 8
+#define RD_THREADS (RD_BX * RD_BY)
+
+struct render_args {
+    ess_camera cam;
+    ess_cuda_march m;
+    ess_cuda_grid_view g;
+    float4 *out;
+    unsigned long long *samples;
+};
+
+template <class S, bool GRID>
+__global__ void __launch_bounds__(RD_THREADS) render_kernel(S sample, render_args a)
+{
+    const int lane = threadIdx.x & 31, warp = threadIdx.x >> 5;
+    const uint32_t px = blockIdx.x * RD_BX + (warp & 1) * 8 + (lane & 7);
+    const uint32_t py = blockIdx.y * RD_BY + (warp >> 1) * 4 + (lane >> 3);
+    uint32_t n = 0;
+    if (px < a.cam.width && py < a.cam.height) {
+        ess_ray r = ess_cuda_ray(a.cam, px, py);
+        ess_cuda_acc acc = {0.0f, 0.0f, 0.0f, 0.0f};
+        const float lo[3] = {0.0f, 0.0f, 0.0f};
+        float t0, t1;
+        if (ess_ray_box(&r, lo, a.cam.dims, &t0, &t1)) {
+            if (GRID)
+                ess_cuda_march_grid(sample, a.m, a.g, r, t0, t1, acc, n);
+            else
+                ess_cuda_march_range(sample, a.m, r, t0, 0, ess_lattice_first(t1, t0, a.m.dt), acc, n);
+        }
+        a.out[(size_t)py * a.cam.width + px] = make_float4(acc.r, acc.g, acc.b, acc.a);
+    }
+    unsigned long long s = n;
+#pragma unroll
+    for (int off = 16; off > 0; off >>= 1) s += __shfl_xor_sync(0xffffffffu, s, off);
+    if (lane == 0 && s) atomicAdd(a.samples, s);
+}
+
+template <class S>
+static void launch_render(ess_cuda_ctx *c, const S &s, const render_args &a, bool grid)
+{
+    dim3 block(RD_THREADS, 1, 1);
+    dim3 blocks((a.cam.width + RD_BX - 1) / RD_BX, (a.cam.height + RD_BY - 1) / RD_BY, 1);
+    if (grid) render_kernel<S, true><<<blocks, block, 0, c->stream>>>(s, a);
+    else render_kernel<S, false><<<blocks, block, 0, c->stream>>>(s, a);
+}
+
+void ess_cuda_free_render(ess_cuda_ctx *c)
+{
+    if (c->d_image) cudaFree(c->d_image);
+    c->d_image = NULL;
+    c->image_cap = 0;
+    if (c->d_counters) cudaFree(c->d_counters);
+    c->d_counters = NULL;
+}
+
+static const char *kind_name(ess_structure_kind k)
+{
+    switch (k) {
+    case ESS_STRUCT_NAIVE: return "naive";
+    case ESS_STRUCT_GRID: return "grid";
+    case ESS_STRUCT_KD: return "kd";
+    case ESS_STRUCT_LBVH: return "lbvh";
+    case ESS_STRUCT_HYBRID: return "hybrid";
+    default: return "?";
+    }
+}
+
+ess_status ess_cuda_use_accel(void *ctx, const ess_accel *accel, ess_phases *ph, ess_error *err)
+{
+    ess_cuda_ctx *c = (ess_cuda_ctx *)ctx;
+    ess_status st = ess_cuda_enter(c, err);
+    if (st) return st;
+    if (!accel || accel->kind == ESS_STRUCT_NAIVE) {
+        c->use_kind = ESS_STRUCT_NAIVE;
+        c->d_use_visible = NULL;
+        return ESS_OK;
+    }
+    if (accel->kind != ESS_STRUCT_GRID)
+        return ess_fail(err, ESS_E_USAGE,
+                        "cuda: cannot render a %s structure yet (naive and grid are)",
+                        kind_name(accel->kind));
+    if (!c->vol) return ess_fail(err, ESS_E_INTERNAL, "cuda use_accel: called before load_volume");
+    const ess_grid *g = &accel->grid;
+    if (g->cell == 0 || !g->visible)
+        return ess_fail(err, ESS_E_INTERNAL, "cuda use_accel: grid without cells or flags");
+    for (int a = 0; a < 3; a++) {
+        uint64_t want = ((uint64_t)c->dims[a] + g->cell - 1) / g->cell;
+        if (g->cells[a] != want)
+            return ess_fail(err, ESS_E_INTERNAL,
+                            "cuda use_accel: grid has %u cells on axis %d, the volume needs %llu",
+                            g->cells[a], a, (unsigned long long)want);
+    }
+    if (g->count != (uint64_t)g->cells[0] * g->cells[1] * g->cells[2])
+        return ess_fail(err, ESS_E_INTERNAL, "cuda use_accel: grid count %llu != cells product",
+                        (unsigned long long)g->count);
+
+    const ess_cuda_grid *own = &c->grid;
+    if (g->visible == own->host_visible && own->flags_valid && own->cell == g->cell && own->count == g->count) {
+        /* Our own, just built: its flags are on the device already. */
+        c->d_use_visible = own->d_visible;
+    } else {
+        double t0 = ess_cuda_now_ms();
+        if (!c->d_foreign || c->foreign_cap < g->count) {
+            if (c->d_foreign) cudaFree(c->d_foreign);
+            c->d_foreign = NULL;
+            c->foreign_cap = 0;
+            char sz[32];
+            ESS_CU(err, cudaMalloc((void **)&c->d_foreign, (size_t)g->count ? (size_t)g->count : 1),
+                   "cudaMalloc(grid flags %s)", ess_cuda_size_str(sz, sizeof sz, (double)g->count));
+            c->foreign_cap = g->count;
+        }
+        ESS_CU(err, cudaMemcpy(c->d_foreign, g->visible, (size_t)g->count, cudaMemcpyHostToDevice),
+               "cudaMemcpy(grid flags of %llu cells)", (unsigned long long)g->count);
+        ess_phases_add(ph, "upload", ess_cuda_now_ms() - t0);
+        c->d_use_visible = c->d_foreign;
+    }
+    c->use_kind = ESS_STRUCT_GRID;
+    c->use_cell = g->cell;
+    memcpy(c->use_cells, g->cells, sizeof c->use_cells);
+    return ESS_OK;
+}
+
+ess_status ess_cuda_render(void *ctx, const ess_camera *cam, const ess_render_params *rp, float *rgba,
+                           ess_frame_result *res, ess_error *err)
+{
+    ess_cuda_ctx *c = (ess_cuda_ctx *)ctx;
+    ess_status st = ess_cuda_enter(c, err);
+    if (st) return st;
+    if (!c->vol || !c->have_tf)
+        return ess_fail(err, ESS_E_INTERNAL, "cuda render: called before load_volume/set_tf");
+    if (!c->array)
+        return ess_fail(err, ESS_E_INTERNAL, "cuda render: context was created with will_render = 0");
+    if (!(rp->step > 0.0f))
+        return ess_fail(err, ESS_E_USAGE, "cuda render: step %g must be > 0", (double)rp->step);
+    size_t pixels = (size_t)cam->width * cam->height;
+    if (pixels == 0) return ess_fail(err, ESS_E_USAGE, "cuda render: empty image");
+    if (c->image_cap < pixels) {
+        size_t cap = 0;
+        st = ess_cuda_reserve((void **)&c->d_image, &cap, pixels * sizeof(float4), "image", err);
+        if (st) {
+            c->image_cap = 0;
+            return st;
+        }
+        c->image_cap = pixels;
+    }
+
+    render_args a;
+    a.cam = *cam;
+    a.m.lut = c->lut;
+    a.m.tf = c->d_tf;
+    a.m.dt = rp->step;
+    a.m.ert = rp->ert;
+    a.out = c->d_image;
+    a.samples = c->d_counters + 3;
+    bool grid = c->use_kind == ESS_STRUCT_GRID;
+    if (grid) {
+        a.g.visible = c->d_use_visible;
+        for (int i = 0; i < 3; i++) a.g.cells[i] = (int)c->use_cells[i];
+        a.g.cell = (float)c->use_cell;
+    } else {
+        memset(&a.g, 0, sizeof a.g);
+    }
+
+    ESS_CU(err, cudaMemsetAsync(a.samples, 0, sizeof(unsigned long long), c->stream),
+           "cudaMemsetAsync(sample counter)");
+    ESS_CU(err, cudaEventRecord(c->ev0, c->stream), "cudaEventRecord(render start)");
+    if (c->filter == ESS_FILTER_HW) {
+        ess_sampler_hw s = {c->tex_filter, c->hw_scale};
+        launch_render(c, s, a, grid);
+    } else {
+        switch (c->dtype) {
+        case ESS_VOXEL_U8: {
+            ess_sampler_sw<unsigned char> s = {c->tex_point, {c->dims[0], c->dims[1], c->dims[2]}};
+            launch_render(c, s, a, grid);
+        } break;
+        case ESS_VOXEL_U16: {
+            ess_sampler_sw<unsigned short> s = {c->tex_point, {c->dims[0], c->dims[1], c->dims[2]}};
+            launch_render(c, s, a, grid);
+        } break;
+        case ESS_VOXEL_I16: {
+            ess_sampler_sw<short> s = {c->tex_point, {c->dims[0], c->dims[1], c->dims[2]}};
+            launch_render(c, s, a, grid);
+        } break;
+        default: {
+            ess_sampler_sw<float> s = {c->tex_point, {c->dims[0], c->dims[1], c->dims[2]}};
+            launch_render(c, s, a, grid);
+        } break;
+        }
+    }
+    ESS_CU_LAUNCH(err, grid ? "grid render kernel" : "naive render kernel");
+    ESS_CU(err, cudaEventRecord(c->ev1, c->stream), "cudaEventRecord(render end)");
+    double ms = 0.0;
+    st = ess_cuda_elapsed(c, grid ? "grid render kernel" : "naive render kernel", &ms, err);
+    if (st) return st;
+    unsigned long long n = 0;
+    ESS_CU(err, cudaMemcpy(&n, a.samples, sizeof n, cudaMemcpyDeviceToHost), "cudaMemcpy(sample counter)");
+    if (rgba)
+        ESS_CU(err, cudaMemcpy(rgba, c->d_image, pixels * sizeof(float4), cudaMemcpyDeviceToHost),
+               "cudaMemcpy(image %ux%u to the host)", cam->width, cam->height);
+    if (res) {
+        res->ms = ms;
+        res->samples = n;
+    }
+    return ESS_OK;
+}

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Every bad input of `essbench run`: its exit code, a one-line message naming
 # the option, file or line at fault, and no output file left behind.
-. "$(dirname "$0")/lib.sh"
+. "$(dirname "$0")/lib.bash"
 
 head -c $((8 * 6 * 4)) /dev/urandom >"$T/v_8x6x4_uint8.raw"
 V="$T/v_8x6x4_uint8.raw"

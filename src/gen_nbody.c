@@ -38,13 +38,21 @@ typedef struct nb_clump {
     uint64_t first, count;   /* particle index range */
 } nb_clump;
 
+/* A thread's work plane: n*n densities and a flag per row that some particle
+ * reached, both all zero between uses (rows never reached are written as
+ * zeros without being read, which is most of them in a sparse plane). */
+typedef struct nb_plane {
+    float *cell;
+    uint8_t *row;
+} nb_plane;
+
 struct ess_gen_nbody {
     uint32_t n;
     uint64_t inside;      /* particles kept (inside the box) */
     float *pos;           /* 3*inside, sorted by bin, stable in particle index */
     uint64_t *bin_start;  /* n+2: bin b holds lower CIC plane b-1, b in [0, n] */
     float dmax;
-    float **plane;        /* per-thread n*n float planes, all zero between uses */
+    nb_plane *plane;      /* one per thread */
     int planes;
 };
 
@@ -136,26 +144,35 @@ static void make_particle(const nb_clump *c, uint64_t seed, uint64_t i, float ou
 
 /* ---- the splat */
 
+/* floorf without the libm call (no SSE4.1 rounding instruction in a generic
+ * x86-64 build): exact for every float of magnitude below 2^62. */
+static inline int64_t floor_i(float t)
+{
+    int64_t i = (int64_t)t;
+    return i - (t < (float)i);
+}
+
 /* Adds the particles of bins z and z+1 (lower planes z-1 and z) to plane z,
  * in stored order. */
-static void splat_plane(const ess_gen_nbody *nb, uint32_t z, float *buf)
+static void splat_plane(const ess_gen_nbody *nb, uint32_t z, nb_plane *pl)
 {
     const int64_t n = nb->n;
+    float *buf = pl->cell;
     for (uint32_t b = z; b <= z + 1; b++) {
         const uint64_t e = nb->bin_start[b + 1];
         for (uint64_t i = nb->bin_start[b]; i < e; i++) {
             const float *p = nb->pos + 3 * i;
             float tz = p[2] - 0.5f;
-            float fz = tz - floorf(tz);
+            float fz = tz - (float)floor_i(tz);
             float wz = (b == z) ? fz : 1.0f - fz;   /* upper or lower plane */
             float tx = p[0] - 0.5f, ty = p[1] - 0.5f;
-            float flx = floorf(tx), fly = floorf(ty);
-            float fx = tx - flx, fy = ty - fly;
-            int64_t x0 = (int64_t)flx, y0 = (int64_t)fly;
+            int64_t x0 = floor_i(tx), y0 = floor_i(ty);
+            float fx = tx - (float)x0, fy = ty - (float)y0;
             float wx[2] = {1.0f - fx, fx}, wy[2] = {1.0f - fy, fy};
             for (int dy = 0; dy < 2; dy++) {
                 int64_t y = y0 + dy;
                 if (y < 0 || y >= n) continue;
+                pl->row[y] = 1;
                 for (int dx = 0; dx < 2; dx++) {
                     int64_t x = x0 + dx;
                     if (x < 0 || x >= n) continue;
@@ -166,20 +183,21 @@ static void splat_plane(const ess_gen_nbody *nb, uint32_t z, float *buf)
     }
 }
 
-/* The largest cell of plane z touched by its particles; zeroes those cells,
- * restoring the all-zero plane. */
-static float touched_max_clear(const ess_gen_nbody *nb, uint32_t z, float *buf)
+/* The largest cell of plane z touched by its particles; zeroes those cells
+ * and row flags, restoring the all-zero plane. */
+static float touched_max_clear(const ess_gen_nbody *nb, uint32_t z, nb_plane *pl)
 {
     const int64_t n = nb->n;
     float m = 0.0f;
     for (uint64_t i = nb->bin_start[z]; i < nb->bin_start[z + 2]; i++) {
         const float *p = nb->pos + 3 * i;
-        int64_t x0 = (int64_t)floorf(p[0] - 0.5f), y0 = (int64_t)floorf(p[1] - 0.5f);
+        int64_t x0 = floor_i(p[0] - 0.5f), y0 = floor_i(p[1] - 0.5f);
         for (int64_t y = y0; y <= y0 + 1; y++) {
             if (y < 0 || y >= n) continue;
+            pl->row[y] = 0;
             for (int64_t x = x0; x <= x0 + 1; x++) {
                 if (x < 0 || x >= n) continue;
-                float *c = &buf[y * n + x];
+                float *c = &pl->cell[y * n + x];
                 if (*c > m) m = *c;
                 *c = 0.0f;
             }
@@ -192,15 +210,19 @@ static ess_status ensure_planes(ess_gen_nbody *nb, ess_error *err)
 {
     int want = thread_count();
     if (want <= nb->planes) return ESS_OK;
-    float **p = realloc(nb->plane, (size_t)want * sizeof *p);
+    nb_plane *p = realloc(nb->plane, (size_t)want * sizeof *p);
     if (!p) return ess_fail(err, ESS_E_NOMEM, "nbody: out of memory for plane buffers");
     nb->plane = p;
     const size_t cells = (size_t)nb->n * nb->n;
     for (int t = nb->planes; t < want; t++) {
-        p[t] = calloc(cells, sizeof(float));
-        if (!p[t])
+        p[t].cell = calloc(cells, sizeof(float));
+        p[t].row = calloc(nb->n, 1);
+        if (!p[t].cell || !p[t].row) {
+            free(p[t].cell);
+            free(p[t].row);
             return ess_fail(err, ESS_E_NOMEM, "nbody: out of memory for a %ux%u float plane",
                             nb->n, nb->n);
+        }
         nb->planes = t + 1;
     }
     return ESS_OK;
@@ -213,7 +235,7 @@ static int64_t particle_key(const float *p, uint32_t n, int axis)
     const float fn = (float)n;
     for (int a = 0; a < 3; a++)
         if (!(p[a] >= 0.0f && p[a] < fn)) return -1;
-    return (int64_t)floorf(p[axis] - 0.5f) + 1;
+    return floor_i(p[axis] - 0.5f) + 1;
 }
 
 /* Stable counting sort of count particles from src into dst by key `axis`,
@@ -334,9 +356,9 @@ ess_status ess_gen_nbody_create(uint32_t n, uint64_t particles, uint64_t seed,
     float dmax = 0.0f;
     #pragma omp parallel for schedule(dynamic, 1) reduction(max : dmax)
     for (int64_t z = 0; z < (int64_t)n; z++) {
-        float *buf = nb->plane[thread_id()];
-        splat_plane(nb, (uint32_t)z, buf);
-        float m = touched_max_clear(nb, (uint32_t)z, buf);
+        nb_plane *pl = &nb->plane[thread_id()];
+        splat_plane(nb, (uint32_t)z, pl);
+        float m = touched_max_clear(nb, (uint32_t)z, pl);
         if (m > dmax) dmax = m;
     }
     nb->dmax = dmax;
@@ -369,7 +391,7 @@ static float map_value(float d, float inv)
     return v > 1.0f ? 1.0f : v;
 }
 
-static void map_plane_f32(float *buf, size_t cells, float inv, float *o)
+static void map_row_f32(float *buf, size_t cells, float inv, float *o)
 {
     size_t i = 0;
     for (; i + MAP_BLOCK <= cells; i += MAP_BLOCK) {
@@ -395,7 +417,7 @@ static uint8_t map_u8(float d, float inv)
     return d > 0.0f ? (uint8_t)(1.0f + floorf(254.0f * map_value(d, inv) + 0.5f)) : 0;
 }
 
-static void map_plane_u8(float *buf, size_t cells, float inv, uint8_t *o)
+static void map_row_u8(float *buf, size_t cells, float inv, uint8_t *o)
 {
     size_t i = 0;
     for (; i + MAP_BLOCK <= cells; i += MAP_BLOCK) {
@@ -414,6 +436,23 @@ static void map_plane_u8(float *buf, size_t cells, float inv, uint8_t *o)
     }
 }
 
+/* Maps plane pl into o (n*n voxels of type) and leaves pl all zero. */
+static void map_plane(nb_plane *pl, uint32_t n, ess_voxel_type type, float inv, void *o)
+{
+    const size_t vs = type == ESS_VOXEL_F32 ? 4 : 1;
+    for (uint32_t y = 0; y < n; y++) {
+        char *orow = (char *)o + (size_t)y * n * vs;
+        if (!pl->row[y]) {
+            memset(orow, 0, (size_t)n * vs);
+            continue;
+        }
+        pl->row[y] = 0;
+        float *row = pl->cell + (size_t)y * n;
+        if (type == ESS_VOXEL_F32) map_row_f32(row, n, inv, (float *)orow);
+        else map_row_u8(row, n, inv, (uint8_t *)orow);
+    }
+}
+
 ess_status ess_gen_nbody_slab(ess_gen_nbody *nb, ess_voxel_type type, uint32_t z0, uint32_t nz,
                               void *out, ess_error *err)
 {
@@ -429,10 +468,9 @@ ess_status ess_gen_nbody_slab(ess_gen_nbody *nb, ess_voxel_type type, uint32_t z
 
     #pragma omp parallel for schedule(dynamic, 1)
     for (int64_t zz = 0; zz < (int64_t)nz; zz++) {
-        float *buf = nb->plane[thread_id()];
-        splat_plane(nb, z0 + (uint32_t)zz, buf);
-        if (type == ESS_VOXEL_F32) map_plane_f32(buf, cells, inv, (float *)out + (size_t)zz * cells);
-        else map_plane_u8(buf, cells, inv, (uint8_t *)out + (size_t)zz * cells);
+        nb_plane *pl = &nb->plane[thread_id()];
+        splat_plane(nb, z0 + (uint32_t)zz, pl);
+        map_plane(pl, nb->n, type, inv, (char *)out + (size_t)zz * cells * (type == ESS_VOXEL_F32 ? 4 : 1));
     }
     return ESS_OK;
 }
@@ -444,7 +482,10 @@ const float *ess_gen_nbody_positions(const ess_gen_nbody *nb) { return nb->pos; 
 void ess_gen_nbody_destroy(ess_gen_nbody *nb)
 {
     if (!nb) return;
-    for (int t = 0; t < nb->planes; t++) free(nb->plane[t]);
+    for (int t = 0; t < nb->planes; t++) {
+        free(nb->plane[t].cell);
+        free(nb->plane[t].row);
+    }
     free(nb->plane);
     free(nb->pos);
     free(nb->bin_start);

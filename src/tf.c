@@ -196,12 +196,14 @@ ess_status ess_tf_bake(const ess_tf_point *points, uint32_t n, ess_tf *tf, ess_e
         double x = i == entries - 1u ? hi : lo + (double)i * h;
         for (int c = 0; c < 3; c++) rgba[4u * i + c] = (float)eval_channel(points, n, x, c);
 
-        /* Alpha: the max over [x - h/2, x + h/2]. For a piecewise-linear
-         * function that is at the window ends or at a knot inside it. */
+        /* Alpha: the TF at x, raised to any control point's alpha within
+         * [x - h/2, x + h/2]. A narrow peak between two table positions
+         * lands in some entry's window and survives; a zero stretch next
+         * to a ramp stays exactly zero (taking the window's maximum instead
+         * would make the last entry of every transparent stretch visible,
+         * and the renderer could skip nothing there). */
         double wa = x - 0.5 * h, wb = x + 0.5 * h;
-        double a = eval_channel(points, n, wa, 3);
-        double ab = eval_channel(points, n, wb, 3);
-        if (ab > a) a = ab;
+        double a = eval_channel(points, n, x, 3);
         while (j < n && points[j].value < wa) j++;
         for (uint32_t k = j; k < n && points[k].value <= wb; k++)
             if (points[k].rgba[3] > a) a = points[k].rgba[3];

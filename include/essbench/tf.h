@@ -37,9 +37,10 @@ ess_status ess_tf_load(const char *path, double value_lo, double value_hi,
 /* Bakes n >= 2 control points with strictly increasing values into a table
  * over [points[0].value, points[n-1].value]. The entry count is at least
  * ESS_TF_MIN_ENTRIES, more (up to ESS_TF_MAX_ENTRIES) when control points are
- * closer than two entries; each entry's alpha is the maximum of the
- * piecewise-linear TF over the entry's half-spacing neighbourhood, so that a
- * narrow peak between two table positions is never lost. */
+ * closer than two entries; each entry's alpha is the TF's alpha there,
+ * raised to the alpha of any control point within half a table step, so
+ * that a narrow peak between two table positions is never lost while a
+ * transparent stretch stays exactly transparent up to its last entry. */
 ess_status ess_tf_bake(const ess_tf_point *points, uint32_t n, ess_tf *tf, ess_error *err);
 
 void ess_tf_free(ess_tf *tf);

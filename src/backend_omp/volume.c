@@ -82,9 +82,7 @@ ess_status omp_set_tf(void *ctx, const ess_tf *tf, ess_error *err)
     free(c->alpha_prefix);
     c->table = table;
     c->alpha_prefix = prefix;
+    c->lut = ess_tf_lut_of(tf);
     c->lut.rgba = table;
-    c->lut.entries = tf->entries;
-    c->lut.lo = (float)tf->lo;
-    c->lut.inv_step = (float)((double)(tf->entries - 1) / (tf->hi - tf->lo));
     return ESS_OK;
 }

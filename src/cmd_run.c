@@ -99,7 +99,7 @@ static ess_status run(const ess_run_options *o, ess_volume *vol, ess_tf *tf, ess
     st = bs.be->classify(bs.ctx, NULL, &rep->occupancy, &cph, err);
     rep->classify_ms = cph.count ? cph.p[0].ms : ess_now_ms() - tc;
     if (st) goto done;
-    ess_build_params bp = {o->structure->kind, o->cell};
+    ess_build_params bp = o->params;
     ess_progress_begin("build");
     double tb = ess_now_ms();
     st = bs.be->build(bs.ctx, &bp, &accel, &rep->build, err);

@@ -151,6 +151,7 @@ int ess_run_options_parse(int argc, char **argv, ess_run_options *o)
             break;
         case O_CELL:
             if (ess_parse_u32_range(optarg, 1, 1024, &o->cell)) return ess_usage_error(cmd, "--cell '%s': expected 1..1024", optarg);
+            o->have_cell = 1;
             break;
         case O_SIZE:
             if (ess_parse_size(optarg, &o->width, &o->height))
@@ -198,5 +199,7 @@ int ess_run_options_parse(int argc, char **argv, ess_run_options *o)
     if (optind < argc) return ess_usage_error(cmd, "unexpected argument '%s'", argv[optind]);
     if (!o->in.req.path) return ess_usage_error(cmd, "--volume is required");
     if (!o->in.tf_path) return ess_usage_error(cmd, "--tf is required");
+    o->params = o->structure->defaults;
+    if (o->have_cell) o->params.cell = o->cell;
     return ESS_OK;
 }

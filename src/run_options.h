@@ -12,6 +12,8 @@ typedef struct ess_run_options {
     const char *backend;        /* render backend: omp | cuda | auto */
     const char *build_backend;  /* NULL: the render backend */
     ess_backend_config cfg;
+    ess_build_params params;    /* the structure's defaults with options applied */
+    int have_cell;
     uint32_t cell;
     uint32_t width, height, frames;
     double elevation, step, ert;   /* ert > 1: off */

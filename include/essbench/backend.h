@@ -61,9 +61,19 @@ typedef struct ess_backend_config {
     int will_render;      /* 0: this context only builds (skip render-only copies) */
 } ess_backend_config;
 
+/* k-d tree halting (paper §4.3): shallow = split while the node's volume is
+ * above 10 % of the root's; deep = split while it is above 8^3. */
+typedef enum ess_kd_halt { ESS_HALT_SHALLOW, ESS_HALT_DEEP } ess_kd_halt;
+
 typedef struct ess_build_params {
     ess_structure_kind kind;
     uint32_t cell;        /* macro-cell edge of grid and hybrid */
+    ess_kd_halt halt;     /* kd, hybrid */
+    uint32_t mls;         /* kd: max leaf size m (a leaf above m^3 is split in the middle); 0 = none */
+    uint32_t plane_step;  /* kd: candidate plane spacing in voxels (CPU builder) */
+    uint32_t brick;       /* lbvh: leaf brick edge */
+    uint32_t bins;        /* kd on the GPU: candidate planes per axis (binned builder) */
+    int builder;          /* backend-specific builder variant, 0 = the backend's default */
 } ess_build_params;
 
 /* A built structure in host memory, backend-neutral: any backend can render

@@ -7,6 +7,8 @@
 #include <stdint.h>
 #include <stdlib.h>
 
+#include "status.h"
+
 typedef struct ess_node {
     int32_t lo[3], hi[3];   /* half-open voxel box [lo, hi) */
     uint32_t first_child;   /* 0 for a leaf (0 is the root, never a child) */
@@ -17,6 +19,41 @@ typedef struct ess_hierarchy {
     ess_node *nodes;
     uint32_t count;         /* 0: empty tree (nothing visible) */
 } ess_hierarchy;
+
+/* The deepest tree any renderer accepts (its traversal stack). */
+#define ESS_HIERARCHY_MAX_HEIGHT 250
+
+/* Checks what a renderer relies on before traversing a tree from anywhere:
+ * child indices in range and after their parent, boxes inside the volume and
+ * non-empty, height within ESS_HIERARCHY_MAX_HEIGHT. Inline so plugins can
+ * call it. ESS_E_INTERNAL naming the first bad node. */
+static inline ess_status ess_hierarchy_check(const ess_hierarchy *h, const int32_t dims[3], ess_error *err)
+{
+    if (h->count == 0) return ESS_OK;
+    if (!h->nodes) return ess_fail(err, ESS_E_INTERNAL, "hierarchy: %u nodes but no array", h->count);
+    uint8_t *depth = (uint8_t *)calloc(h->count, 1);
+    if (!depth) return ess_fail(err, ESS_E_NOMEM, "hierarchy check: out of memory");
+    depth[0] = 1;
+    ess_status st = ESS_OK;
+    for (uint32_t i = 0; i < h->count && !st; i++) {
+        const ess_node *n = &h->nodes[i];
+        for (int a = 0; a < 3; a++)
+            if (n->lo[a] < 0 || n->hi[a] > dims[a] || n->lo[a] >= n->hi[a])
+                st = ess_fail(err, ESS_E_INTERNAL, "hierarchy: node %u has box [%d,%d) on axis %d (volume %d)", i,
+                              n->lo[a], n->hi[a], a, dims[a]);
+        if (!st && n->first_child) {
+            if (n->first_child <= i || n->first_child >= h->count - 1)
+                st = ess_fail(err, ESS_E_INTERNAL, "hierarchy: node %u has children at %u of %u", i,
+                              n->first_child, h->count);
+            else if (depth[i] >= ESS_HIERARCHY_MAX_HEIGHT)
+                st = ess_fail(err, ESS_E_INTERNAL, "hierarchy: deeper than %d levels", ESS_HIERARCHY_MAX_HEIGHT);
+            else
+                depth[n->first_child] = depth[n->first_child + 1] = (uint8_t)(depth[i] + 1);
+        }
+    }
+    free(depth);
+    return st;
+}
 
 static inline void ess_hierarchy_free(ess_hierarchy *h)
 {

@@ -6,8 +6,8 @@
 
 typedef struct ess_structure_info {
     const char *name;
-    ess_structure_kind kind;
     const char *summary;
+    ess_build_params defaults;   /* what --structure NAME builds unless options override */
 } ess_structure_info;
 
 extern const ess_structure_info ess_structures[];

@@ -109,8 +109,11 @@ ess_status ess_cuda_use_accel(void *ctx, const ess_accel *accel, ess_phases *ph,
                         (unsigned long long)g->count);
 
     const ess_cuda_grid *own = &c->grid;
-    if (g->visible == own->host_visible && own->flags_valid && own->cell == g->cell && own->count == g->count) {
-        /* Our own, just built: its flags are on the device already. */
+    if (g->visible == own->host_visible && g->range == own->host_range && own->flags_valid &&
+        own->cell == g->cell && own->count == g->count && own->visible_count == g->visible_count) {
+        /* Our own, just built (the same host arrays build() returned, for
+         * the volume and TF still loaded): its flags are on the device
+         * already. */
         c->d_use_visible = own->d_visible;
     } else {
         double t0 = ess_cuda_now_ms();

@@ -103,8 +103,12 @@ static ess_status omp_use_accel(void *ctx, const ess_accel *accel, ess_phases *p
     omp_ctx *c = ctx;
     ess_status st = omp_ensure_voxels(c, ph, err);
     if (st) return st;
-    if (accel && accel->kind != ESS_STRUCT_NAIVE && accel->kind != ESS_STRUCT_GRID)
+    if (accel && accel->kind == ESS_STRUCT_HYBRID)
         return ess_fail(err, ESS_E_USAGE, "omp: cannot render this structure yet");
+    if (accel && (accel->kind == ESS_STRUCT_KD || accel->kind == ESS_STRUCT_LBVH)) {
+        ess_status vs = ess_hierarchy_check(&accel->tree, c->dims, err);
+        if (vs) return vs;
+    }
     if (accel && accel->kind == ESS_STRUCT_GRID && c->vol) {
         for (int a = 0; a < 3; a++) {
             uint64_t want = ((uint64_t)c->dims[a] + accel->grid.cell - 1) / accel->grid.cell;

@@ -169,6 +169,72 @@ static void trace_grid(const omp_ctx *c, march_fn march, const ess_grid *g, cons
     }
 }
 
+/* Hierarchy traversal: children front to back by entry distance, a short
+ * stack, leaves marched on the global lattice. Each leaf's interval is
+ * widened by a hair and a cursor never lets k go backwards, so a sample on
+ * the face shared by two leaves is taken exactly once even when the two
+ * ray/box tests round differently; a sample taken just outside a leaf lies
+ * in a transparent region and adds nothing. */
+#define TREE_STACK 256
+
+static void trace_tree(const omp_ctx *c, march_fn march, const ess_hierarchy *h, const ess_ray *r, float t0,
+                       float t1, float dt, float ert, accum *acc)
+{
+    if (h->count == 0) return;
+    struct { uint32_t node; float ta; } stack[TREE_STACK];
+    const float eps = 1e-4f * dt;
+    int32_t cursor = 0;
+    const int32_t k_end = ess_lattice_first(t1, t0, dt);
+    int sp = 0;
+    float ta, tb;
+    const ess_node *n = &h->nodes[0];
+    float lo[3] = {(float)n->lo[0], (float)n->lo[1], (float)n->lo[2]};
+    float hi[3] = {(float)n->hi[0], (float)n->hi[1], (float)n->hi[2]};
+    if (!ess_ray_box(r, lo, hi, &ta, &tb)) return;
+    stack[sp].node = 0;
+    stack[sp].ta = ta;
+    sp++;
+    while (sp > 0) {
+        uint32_t id = stack[--sp].node;
+        n = &h->nodes[id];
+        if (n->first_child == 0) {
+            for (int a = 0; a < 3; a++) {
+                lo[a] = (float)n->lo[a];
+                hi[a] = (float)n->hi[a];
+            }
+            if (!ess_ray_box(r, lo, hi, &ta, &tb)) continue;
+            int32_t k0 = ess_lattice_first(ta - eps, t0, dt), k1 = ess_lattice_first(tb + eps, t0, dt);
+            if (k0 < cursor) k0 = cursor;
+            if (k1 > k_end) k1 = k_end;
+            if (k1 <= k0) continue;
+            cursor = k1;
+            if (march(c, r, t0, dt, ert, k0, k1, acc)) return;
+            continue;
+        }
+        float tc[2];
+        int hit[2];
+        for (int k = 0; k < 2; k++) {
+            const ess_node *ch = &h->nodes[n->first_child + (uint32_t)k];
+            for (int a = 0; a < 3; a++) {
+                lo[a] = (float)ch->lo[a];
+                hi[a] = (float)ch->hi[a];
+            }
+            float e, x;
+            hit[k] = ess_ray_box(r, lo, hi, &e, &x) && x >= t0;
+            tc[k] = e;
+        }
+        /* push the far child first so the near one is visited next */
+        int near = (hit[0] && hit[1]) ? (tc[1] < tc[0]) : (hit[1] ? 1 : 0);
+        for (int k = 1; k >= 0; k--) {
+            int which = k == 0 ? near : 1 - near;
+            if (!hit[which] || sp >= TREE_STACK) continue;
+            stack[sp].node = n->first_child + (uint32_t)which;
+            stack[sp].ta = tc[which];
+            sp++;
+        }
+    }
+}
+
 ess_status omp_render(void *ctx, const ess_camera *cam, const ess_render_params *rp, float *rgba,
                       ess_frame_result *res, ess_error *err)
 {
@@ -198,6 +264,8 @@ ess_status omp_render(void *ctx, const ess_camera *cam, const ess_render_params 
                 if (ess_ray_box(&r, lo, cam->dims, &t0, &t1)) {
                     if (kind == ESS_STRUCT_GRID)
                         trace_grid(c, march, &accel->grid, &r, t0, t1, dt, ert, &acc);
+                    else if (kind == ESS_STRUCT_KD || kind == ESS_STRUCT_LBVH)
+                        trace_tree(c, march, &accel->tree, &r, t0, t1, dt, ert, &acc);
                     else
                         trace_naive(c, march, &r, t0, t1, dt, ert, &acc);
                 }

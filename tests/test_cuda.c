@@ -243,7 +243,7 @@ static void test_grid_matches(void **state)
         make_tf(vol.value_min, vol.value_max, 310 + c, 1, &tf1);
         make_tf(vol.value_min, vol.value_max, 320 + c, 0, &tf2);
         void *cg = open_ctx(gpu, &vol, &tf1, ESS_FILTER_SW), *cc = open_ctx(cpu, &vol, &tf1, ESS_FILTER_SW);
-        ess_build_params bp = {ESS_STRUCT_GRID, cases[c].cell};
+        ess_build_params bp = {.kind = ESS_STRUCT_GRID, .cell = cases[c].cell};
         ess_error err;
         for (int round = 0; round < 2; round++) {
             if (round == 1) {
@@ -340,7 +340,7 @@ static void test_grid_equals_naive_gpu(void **state)
             ess_tf tf;
             open_case(&image_cases[c], c, &buf, &vol, &tf);
             void *ctx = open_ctx(gpu, &vol, &tf, (ess_filter)filter);
-            ess_build_params bp = {ESS_STRUCT_GRID, image_cases[c].cell};
+            ess_build_params bp = {.kind = ESS_STRUCT_GRID, .cell = image_cases[c].cell};
             ess_accel grid;
             ess_error err;
             assert_int_equal(gpu->build(ctx, &bp, &grid, NULL, &err), ESS_OK);
@@ -392,7 +392,7 @@ static void test_gpu_matches_cpu(void **state)
         open_case(&image_cases[c], c, &buf, &vol, &tf);
         void *cc = open_ctx(cpu, &vol, &tf, ESS_FILTER_SW);
         void *gs = open_ctx(gpu, &vol, &tf, ESS_FILTER_SW), *gh = open_ctx(gpu, &vol, &tf, ESS_FILTER_HW);
-        ess_build_params bp = {ESS_STRUCT_GRID, image_cases[c].cell};
+        ess_build_params bp = {.kind = ESS_STRUCT_GRID, .cell = image_cases[c].cell};
         ess_accel grid;
         ess_error err;
         assert_int_equal(cpu->build(cc, &bp, &grid, NULL, &err), ESS_OK);
@@ -551,7 +551,7 @@ static void test_build_only(void **state)
     assert_int_equal(gpu->classify(full, NULL, &a, NULL, &err), ESS_OK);
     assert_int_equal(gpu->classify(bo, NULL, &b, NULL, &err), ESS_OK);
     assert_int_equal(a.occupied_voxels, b.occupied_voxels);
-    ess_build_params bp = {ESS_STRUCT_GRID, 8};
+    ess_build_params bp = {.kind = ESS_STRUCT_GRID, .cell = 8};
     ess_accel ga, gb;
     assert_int_equal(gpu->build(full, &bp, &ga, NULL, &err), ESS_OK);
     assert_int_equal(gpu->build(bo, &bp, &gb, NULL, &err), ESS_OK);
@@ -563,7 +563,7 @@ static void test_build_only(void **state)
     assert_int_equal(gpu->use_accel(bo, NULL, NULL, &err), ESS_OK);
     assert_int_not_equal(gpu->render(bo, &cam, &rp, NULL, &fr, &err), ESS_OK);
     /* an unimplemented structure is refused, not crashed on */
-    ess_build_params kd = {ESS_STRUCT_KD, 8};
+    ess_build_params kd = {.kind = ESS_STRUCT_KD, .cell = 8};
     ess_accel gk;
     assert_int_not_equal(gpu->build(full, &kd, &gk, NULL, &err), ESS_OK);
     ess_accel_free(&ga);

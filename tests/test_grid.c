@@ -64,7 +64,7 @@ static void test_flags_brute_force(void **state)
             ess_tf tf;
             make_tf(0, 255, 77 + c, 1, &tf);
             void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
-            ess_build_params bp = {ESS_STRUCT_GRID, cells[c]};
+            ess_build_params bp = {.kind = ESS_STRUCT_GRID, .cell = cells[c]};
             ess_accel acc;
             ess_phases ph = {0};
             ess_error err;
@@ -101,7 +101,7 @@ static void test_grid_equals_naive(void **state)
         ess_tf tf;
         make_tf(vol.value_min, vol.value_max, 600 + c, 1, &tf);
         void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
-        ess_build_params bp = {ESS_STRUCT_GRID, cases[c].cell};
+        ess_build_params bp = {.kind = ESS_STRUCT_GRID, .cell = cases[c].cell};
         ess_accel grid;
         ess_error err;
         assert_int_equal(be->build(ctx, &bp, &grid, NULL, &err), ESS_OK);
@@ -144,7 +144,7 @@ static void test_grid_skips(void **state)
     ess_error err;
     assert_int_equal(ess_tf_bake(pts, 3, &tf, &err), ESS_OK);
     void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
-    ess_build_params bp = {ESS_STRUCT_GRID, 8};
+    ess_build_params bp = {.kind = ESS_STRUCT_GRID, .cell = 8};
     ess_accel grid;
     assert_int_equal(be->build(ctx, &bp, &grid, NULL, &err), ESS_OK);
     /* voxels 28..35 plus halo 27..36 touch cells 3 and 4 of 8 on each axis */
@@ -182,7 +182,7 @@ static void test_halo_matters(void **state)
     ess_error err;
     assert_int_equal(ess_tf_bake(pts, 3, &tf, &err), ESS_OK);
     void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
-    ess_build_params bp = {ESS_STRUCT_GRID, 4};
+    ess_build_params bp = {.kind = ESS_STRUCT_GRID, .cell = 4};
     ess_accel grid;
     assert_int_equal(be->build(ctx, &bp, &grid, NULL, &err), ESS_OK);
     assert_int_equal(grid.grid.visible_count, 8); /* cell 1 and its neighbour 2 on each axis */

@@ -16,7 +16,7 @@ static const char *const usage_text =
     ".raw path. Both files are written to temporary names and renamed when done.\n"
     "The same options always give the same bytes (any thread count).\n"
     "\n"
-    "  -o DIR           output directory (default: .)\n"
+    "  -o, --output DIR output directory, created if missing (default: .)\n"
     "  --size N         cube edge, 1..65536 (default 243 for menger, else 256)\n"
     "  --type T         uint8 (default) or float32\n"
     "  --level L        menger: recursion depth 0..20 (default: largest L with\n"

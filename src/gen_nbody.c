@@ -49,7 +49,7 @@ typedef struct nb_plane {
 struct ess_gen_nbody {
     uint32_t n;
     uint64_t inside;      /* particles kept (inside the box) */
-    float *pos;           /* 3*inside, sorted by bin, stable in particle index */
+    float *pos;           /* 3*inside, by bin, then CIC row, then particle index */
     uint64_t *bin_start;  /* n+2: bin b holds lower CIC plane b-1, b in [0, n] */
     float dmax;
     nb_plane *plane;      /* one per thread */

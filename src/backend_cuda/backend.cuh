@@ -41,6 +41,8 @@ typedef struct ess_cuda_ctx {
     int device;
     ess_filter filter;
     int will_render;           /* 0: build only, so no texture array (linear copy only) */
+    unsigned render_block;     /* threads per render block: 128 or 256 */
+    int smem_tf;               /* TF alpha pairs in shared memory where they fit */
     char device_name[256];
     size_t total_mem;
     int max_tex3d[3];

@@ -1,19 +1,27 @@
 /* use_accel and render: one thread per pixel, naive or grid traversal over
- * the shared helpers of render.cuh, one kernel per (sampler, traversal).
+ * the shared helpers of render.cuh, one kernel per (sampler, traversal, TF
+ * source).
  *
- * A block is 16x8 pixels, each of its four warps an 8x4 tile: rays of a warp
- * stay close, so they fetch neighbouring texels and leave a grid cell at
- * nearly the same sample. The per-frame sample count is summed per warp
- * with shuffles and added with one atomic per warp. */
+ * A block is 16 pixels wide and 4*W tall (W = block threads / 64), each
+ * warp an 8x4 tile: rays of a warp stay close, so they fetch neighbouring
+ * texels and leave a grid cell at nearly the same sample. The per-frame
+ * sample count is summed per warp with shuffles and added with one atomic
+ * per warp.
+ *
+ * Tuning knobs (environment, read at create; the defaults are what
+ * bench/NOTES-gpu.md measured best): ESSBENCH_CUDA_BLOCK = 128 | 256
+ * threads per block, ESSBENCH_CUDA_SMEM_TF = 0 | 1 (TF alpha pairs in
+ * shared memory when the table has at most ESS_TF_SHARED_MAX_ENTRIES). */
 #include <stdlib.h>
 #include <string.h>
+
+#include <type_traits>
 
 #include "backend.cuh"
 #include "render.cuh"
 
 #define RD_BX 16
-#define RD_BY 8
-#define RD_THREADS (RD_BX * RD_BY)
+#define RD_MAX_THREADS 256
 
 struct render_args {
     ess_camera cam;
@@ -23,12 +31,21 @@ struct render_args {
     unsigned long long *samples;
 };
 
-template <class S, bool GRID>
-__global__ void __launch_bounds__(RD_THREADS) render_kernel(S sample, render_args a)
+template <class S, bool GRID, bool SMEM_TF>
+__global__ void __launch_bounds__(RD_MAX_THREADS, 4) render_kernel(S sample, render_args a)
 {
+    extern __shared__ float2 tf_pairs[];
     const int lane = threadIdx.x & 31, warp = threadIdx.x >> 5;
+    const uint32_t rows = blockDim.x / 16u;   /* 4 per pair of warps */
     const uint32_t px = blockIdx.x * RD_BX + (warp & 1) * 8 + (lane & 7);
-    const uint32_t py = blockIdx.y * RD_BY + (warp >> 1) * 4 + (lane >> 3);
+    const uint32_t py = blockIdx.y * rows + (warp >> 1) * 4 + (lane >> 3);
+    typename std::conditional<SMEM_TF, ess_tf_shared, ess_tf_global>::type tf;
+    tf.lut = a.m.lut;
+    tf.tab = a.m.tf;
+    if constexpr (SMEM_TF) {
+        ess_tf_shared_fill(tf_pairs, a.m.lut, a.m.tf, threadIdx.x, blockDim.x);
+        tf.pairs = tf_pairs;
+    }
     uint32_t n = 0;
     if (px < a.cam.width && py < a.cam.height) {
         ess_ray r = ess_cuda_ray(a.cam, px, py);
@@ -37,9 +54,9 @@ __global__ void __launch_bounds__(RD_THREADS) render_kernel(S sample, render_arg
         float t0, t1;
         if (ess_ray_box(&r, lo, a.cam.dims, &t0, &t1)) {
             if (GRID)
-                ess_cuda_march_grid(sample, a.m, a.g, r, t0, t1, acc, n);
+                ess_cuda_march_grid(sample, tf, a.m, a.g, r, t0, t1, acc, n);
             else
-                ess_cuda_march_range(sample, a.m, r, t0, 0, ess_lattice_first(t1, t0, a.m.dt), acc, n);
+                ess_cuda_march_range(sample, tf, a.m, r, t0, 0, ess_lattice_first(t1, t0, a.m.dt), acc, n);
         }
         a.out[(size_t)py * a.cam.width + px] = make_float4(acc.r, acc.g, acc.b, acc.a);
     }
@@ -52,10 +69,18 @@ __global__ void __launch_bounds__(RD_THREADS) render_kernel(S sample, render_arg
 template <class S>
 static void launch_render(ess_cuda_ctx *c, const S &s, const render_args &a, bool grid)
 {
-    dim3 block(RD_THREADS, 1, 1);
-    dim3 blocks((a.cam.width + RD_BX - 1) / RD_BX, (a.cam.height + RD_BY - 1) / RD_BY, 1);
-    if (grid) render_kernel<S, true><<<blocks, block, 0, c->stream>>>(s, a);
-    else render_kernel<S, false><<<blocks, block, 0, c->stream>>>(s, a);
+    unsigned threads = c->render_block;
+    unsigned rows = threads / 16u;
+    dim3 blocks((a.cam.width + RD_BX - 1) / RD_BX, (a.cam.height + rows - 1) / rows, 1);
+    bool smem = c->smem_tf && a.m.lut.entries <= ESS_TF_SHARED_MAX_ENTRIES;
+    size_t shm = smem ? (size_t)(a.m.lut.entries - 1u) * sizeof(float2) : 0;
+    if (grid) {
+        if (smem) render_kernel<S, true, true><<<blocks, threads, shm, c->stream>>>(s, a);
+        else render_kernel<S, true, false><<<blocks, threads, 0, c->stream>>>(s, a);
+    } else {
+        if (smem) render_kernel<S, false, true><<<blocks, threads, shm, c->stream>>>(s, a);
+        else render_kernel<S, false, false><<<blocks, threads, 0, c->stream>>>(s, a);
+    }
 }
 
 void ess_cuda_free_render(ess_cuda_ctx *c)

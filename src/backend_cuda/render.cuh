@@ -53,19 +53,19 @@ __device__ __forceinline__ float ess_cuda_pow01(float x, float dt)
  * correction against the one-voxel reference step: a' = 1 - (1 - a)^dt.
  * Call only for alpha > 0. Returns 1 when the ray terminates (A >= ert;
  * ert > 1 never terminates). */
-__device__ __forceinline__ int ess_cuda_composite(ess_cuda_acc &acc, const ess_tf_sample &s, float dt,
+__device__ __forceinline__ int ess_cuda_composite(ess_cuda_acc &acc, float alpha, float3 rgb, float dt,
                                                   float ert)
 {
-    float ac = dt == 1.0f ? s.alpha : __fsub_rn(1.0f, ess_cuda_pow01(__fsub_rn(1.0f, s.alpha), dt));
+    float ac = dt == 1.0f ? alpha : __fsub_rn(1.0f, ess_cuda_pow01(__fsub_rn(1.0f, alpha), dt));
     float w = __fmul_rn(__fsub_rn(1.0f, acc.a), ac);
-    acc.r = __fadd_rn(acc.r, __fmul_rn(w, ess_lerp_rn(s.e0.x, s.e1.x, s.f)));
-    acc.g = __fadd_rn(acc.g, __fmul_rn(w, ess_lerp_rn(s.e0.y, s.e1.y, s.f)));
-    acc.b = __fadd_rn(acc.b, __fmul_rn(w, ess_lerp_rn(s.e0.z, s.e1.z, s.f)));
+    acc.r = __fadd_rn(acc.r, __fmul_rn(w, rgb.x));
+    acc.g = __fadd_rn(acc.g, __fmul_rn(w, rgb.y));
+    acc.b = __fadd_rn(acc.b, __fmul_rn(w, rgb.z));
     acc.a = __fadd_rn(acc.a, w);
     return acc.a >= ert;
 }
 
-/* What the sample loop needs besides the sampler. */
+/* What the sample loop needs besides the sampler and the TF source. */
 struct ess_cuda_march {
     ess_tf_lut lut;
     const float4 *tf;
@@ -75,8 +75,8 @@ struct ess_cuda_march {
 /* Samples k in [k0, k1) of the ray's lattice; positions from k (never
  * incremented), so every traversal takes bitwise the same samples. Counts
  * each evaluated sample into n; returns 1 when the ray terminated. */
-template <class S>
-__device__ __forceinline__ int ess_cuda_march_range(const S &sample, const ess_cuda_march &m,
+template <class S, class TF>
+__device__ __forceinline__ int ess_cuda_march_range(const S &sample, const TF &tf, const ess_cuda_march &m,
                                                     const ess_ray &r, float t_enter, int32_t k0,
                                                     int32_t k1, ess_cuda_acc &acc, uint32_t &n)
 {
@@ -88,9 +88,9 @@ __device__ __forceinline__ int ess_cuda_march_range(const S &sample, const ess_c
         float v = sample(px, py, pz);
         n++;
         if (v != v) continue;   /* NaN: contributes nothing */
-        ess_tf_sample ts = ess_tf_alpha(m.lut, m.tf, v);
+        ess_tf_sample ts = tf.alpha(v);
         if (!(ts.alpha > 0.0f)) continue;
-        if (ess_cuda_composite(acc, ts, m.dt, m.ert)) return 1;
+        if (ess_cuda_composite(acc, ts.alpha, tf.rgb(ts), m.dt, m.ert)) return 1;
     }
     return 0;
 }
@@ -161,8 +161,8 @@ __device__ __forceinline__ void ess_cuda_dda_advance(ess_cuda_dda_axis &x, float
  * 0, and CPU and GPU take the same samples. The three axes are separate
  * variables: an array indexed by the chosen axis would live in local
  * memory. */
-template <class S>
-__device__ __forceinline__ void ess_cuda_march_grid(const S &sample, const ess_cuda_march &m,
+template <class S, class TF>
+__device__ __forceinline__ void ess_cuda_march_grid(const S &sample, const TF &tf, const ess_cuda_march &m,
                                                     const ess_cuda_grid_view &g, const ess_ray &r,
                                                     float t0, float t1, ess_cuda_acc &acc, uint32_t &n)
 {
@@ -181,7 +181,7 @@ __device__ __forceinline__ void ess_cuda_march_grid(const S &sample, const ess_c
         if (tb < ta) tb = ta;
         int32_t kb = ess_lattice_first(tb, t0, m.dt);
         if (kb > ka && __ldg(g.visible + (size_t)Z.cell * sz + (size_t)Y.cell * sy + (size_t)X.cell) &&
-            ess_cuda_march_range(sample, m, r, t0, ka, kb, acc, n))
+            ess_cuda_march_range(sample, tf, m, r, t0, ka, kb, acc, n))
             return;
         if (tb >= t1) return;
         ta = tb;

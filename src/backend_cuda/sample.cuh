@@ -109,23 +109,75 @@ template <typename T> struct ess_sampler_sw {
 /* TF lookup (doc/HELPERS.md): entry i = floor(pos) capped at entries-2,
  * each channel lerped with f = pos - i; alpha first, since most samples of
  * a sparse volume stop there (their colour is never needed). Straight
- * colour, alpha per one-voxel step. */
+ * colour, alpha per one-voxel step. Two sources of the same numbers:
+ *   ess_tf_global  both entries as float4 from global memory (any size);
+ *   ess_tf_shared  alpha pairs (a[i], a[i+1]) from shared memory, colour
+ *                  from global only where alpha > 0: in empty space the
+ *                  lookup then stays off the L1/texture path that the
+ *                  volume fetches need. */
 struct ess_tf_sample {
-    float4 e0, e1;
+    float4 e0, e1;   /* ess_tf_global: the two entries */
+    uint32_t i;
     float f, alpha;
 };
 
-__device__ __forceinline__ ess_tf_sample ess_tf_alpha(const ess_tf_lut &l, const float4 *tab, float v)
+__device__ __forceinline__ void ess_tf_locate(const ess_tf_lut &l, float v, uint32_t &i, float &f)
 {
-    ess_tf_sample s;
     float pos = ess_tf_pos(&l, v);
-    uint32_t i = (uint32_t)pos;
+    i = (uint32_t)pos;
     if (i > l.entries - 2u) i = l.entries - 2u;
-    s.f = __fsub_rn(pos, (float)i);
-    s.e0 = __ldg(tab + i);
-    s.e1 = __ldg(tab + i + 1);
-    s.alpha = ess_lerp_rn(s.e0.w, s.e1.w, s.f);
-    return s;
+    f = __fsub_rn(pos, (float)i);
+}
+
+struct ess_tf_global {
+    ess_tf_lut lut;
+    const float4 *tab;
+    __device__ __forceinline__ ess_tf_sample alpha(float v) const
+    {
+        ess_tf_sample s;
+        ess_tf_locate(lut, v, s.i, s.f);
+        s.e0 = __ldg(tab + s.i);
+        s.e1 = __ldg(tab + s.i + 1);
+        s.alpha = ess_lerp_rn(s.e0.w, s.e1.w, s.f);
+        return s;
+    }
+    __device__ __forceinline__ float3 rgb(const ess_tf_sample &s) const
+    {
+        return make_float3(ess_lerp_rn(s.e0.x, s.e1.x, s.f), ess_lerp_rn(s.e0.y, s.e1.y, s.f),
+                           ess_lerp_rn(s.e0.z, s.e1.z, s.f));
+    }
+};
+
+struct ess_tf_shared {
+    ess_tf_lut lut;
+    const float4 *tab;
+    const float2 *pairs;   /* shared: pairs[i] = (alpha[i], alpha[i+1]) */
+    __device__ __forceinline__ ess_tf_sample alpha(float v) const
+    {
+        ess_tf_sample s;
+        ess_tf_locate(lut, v, s.i, s.f);
+        float2 a = pairs[s.i];
+        s.alpha = ess_lerp_rn(a.x, a.y, s.f);
+        return s;
+    }
+    __device__ __forceinline__ float3 rgb(const ess_tf_sample &s) const
+    {
+        float4 e0 = __ldg(tab + s.i), e1 = __ldg(tab + s.i + 1);
+        return make_float3(ess_lerp_rn(e0.x, e1.x, s.f), ess_lerp_rn(e0.y, e1.y, s.f),
+                           ess_lerp_rn(e0.z, e1.z, s.f));
+    }
+};
+
+/* The largest table ess_tf_shared takes: (entries-1) pairs of 8 bytes. */
+#define ESS_TF_SHARED_MAX_ENTRIES 4097u
+
+/* Fills the block's shared alpha pairs (all threads; then a barrier). */
+__device__ __forceinline__ void ess_tf_shared_fill(float2 *pairs, const ess_tf_lut &l, const float4 *tab,
+                                                   int tid, int nthreads)
+{
+    for (uint32_t i = (uint32_t)tid; i + 1u < l.entries; i += (uint32_t)nthreads)
+        pairs[i] = make_float2(__ldg(&tab[i].w), __ldg(&tab[i + 1].w));
+    __syncthreads();
 }
 
 #endif

@@ -5,9 +5,10 @@
  * the same ess_sampler_hw / ess_sampler_sw structs, rays and lattice as the
  * plugin's render kernel), and reports samples per second. Two modes:
  *   sample  sampler only; the values are summed so nothing is optimised away
- *   tf0     sampler plus the TF lookup of the plugin, on a TF whose alpha is
- *           zero everywhere (the per-sample cost of empty space in the naive
- *           renderer, without compositing)
+ *   tf0     sampler plus the plugin's TF lookup from global memory, on a TF
+ *           whose alpha is zero everywhere (the per-sample cost of empty
+ *           space in the naive renderer, without compositing)
+ *   tf0s    the same with the alpha pairs in shared memory (ess_tf_shared)
  * The volume is N^3 uint8 filled on the device with a hash (not zeros: a
  * constant volume would flatter the texture cache no more than real data,
  * but zeros hide indexing mistakes).
@@ -15,7 +16,8 @@
  * Build (bench/gpu.sh does this):
  *   nvcc -O3 -std=c++17 -Iinclude -arch=sm_90 bench/dense_march.cu \
  *        build/obj/core/orbit.o -o build/dense_march
- * Run: build/dense_march N [WxH] [frames] [hw|sw] [step] [sample|tf0] */
+ * Run: build/dense_march N [WxH] [frames] [hw|sw] [step] [sample|tf0|tf0s] */
+#include <type_traits>
 #include <cuda_runtime.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -49,11 +51,19 @@ __global__ void fill_kernel(uint8_t *v, uint64_t n)
 #define BX 16
 #define BY 8
 
-template <class S, bool TF>
+template <class S, int TF>
 __global__ void __launch_bounds__(BX * BY) march_kernel(S sample, ess_camera cam, ess_cuda_march m,
                                                         float *out, unsigned long long *samples)
 {
+    extern __shared__ float2 pairs[];
     const int lane = threadIdx.x & 31, warp = threadIdx.x >> 5;
+    typename std::conditional<TF == 2, ess_tf_shared, ess_tf_global>::type tf;
+    tf.lut = m.lut;
+    tf.tab = m.tf;
+    if constexpr (TF == 2) {
+        ess_tf_shared_fill(pairs, m.lut, m.tf, threadIdx.x, blockDim.x);
+        tf.pairs = pairs;
+    }
     const uint32_t px = blockIdx.x * BX + (warp & 1) * 8 + (lane & 7);
     const uint32_t py = blockIdx.y * BY + (warp >> 1) * 4 + (lane >> 3);
     uint32_t n = 0;
@@ -70,7 +80,7 @@ __global__ void __launch_bounds__(BX * BY) march_kernel(S sample, ess_camera cam
                 n++;
                 if (TF) {
                     if (v != v) continue;
-                    ess_tf_sample ts = ess_tf_alpha(m.lut, m.tf, v);
+                    ess_tf_sample ts = tf.alpha(v);
                     if (ts.alpha > 0.0f) acc += ts.alpha;   /* never: alpha is 0 */
                 } else {
                     acc += v;
@@ -86,7 +96,7 @@ __global__ void __launch_bounds__(BX * BY) march_kernel(S sample, ess_camera cam
 }
 
 template <class S>
-static void run(const S &s, bool tf, const char *label, uint32_t N, uint32_t W, uint32_t H, uint32_t frames,
+static void run(const S &s, int tf, const char *label, uint32_t N, uint32_t W, uint32_t H, uint32_t frames,
                 float step, const ess_cuda_march &m)
 {
     float *d_out;
@@ -106,8 +116,10 @@ static void run(const S &s, bool tf, const char *label, uint32_t N, uint32_t W, 
         ess_camera_orbit(&cam, dims, sp, W, H, f < 0 ? 0 : (uint32_t)f, frames, 0.0);
         CHECK(cudaMemset(d_n, 0, sizeof *d_n));
         CHECK(cudaEventRecord(e0));
-        if (tf) march_kernel<S, true><<<blocks, BX * BY>>>(s, cam, m, d_out, d_n);
-        else march_kernel<S, false><<<blocks, BX * BY>>>(s, cam, m, d_out, d_n);
+        size_t shm = (m.lut.entries - 1) * sizeof(float2);
+        if (tf == 2) march_kernel<S, 2><<<blocks, BX * BY, shm>>>(s, cam, m, d_out, d_n);
+        else if (tf == 1) march_kernel<S, 1><<<blocks, BX * BY>>>(s, cam, m, d_out, d_n);
+        else march_kernel<S, 0><<<blocks, BX * BY>>>(s, cam, m, d_out, d_n);
         CHECK(cudaGetLastError());
         CHECK(cudaEventRecord(e1));
         CHECK(cudaEventSynchronize(e1));
@@ -139,7 +151,7 @@ int main(int argc, char **argv)
     const char *filter = argc > 4 ? argv[4] : "hw";
     float step = argc > 5 ? (float)atof(argv[5]) : 0.5f;
     const char *mode = argc > 6 ? argv[6] : "sample";
-    bool tf = strcmp(mode, "tf0") == 0;
+    int tf = strcmp(mode, "tf0") == 0 ? 1 : (strcmp(mode, "tf0s") == 0 ? 2 : 0);
 
     uint64_t n = (uint64_t)N * N * N;
     uint8_t *lin;

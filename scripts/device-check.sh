@@ -14,8 +14,9 @@
 # (PNG=0 EXR=0), images report "built without ... support" there and the CLI
 # tests that write images fail.
 #
-# Environment: BENCH=0 skips the benchmark; TESTS=0 skips the tests; SETS,
-# FILTERS, STRUCTS, FRAMES, SIZE, STEP, CELL, DENSE pass to bench/gpu.sh.
+# Environment: BENCH=0 skips the benchmark; TESTS=0 skips the tests,
+# TESTS=cuda runs only build/tests/test_cuda; SETS, FILTERS, STRUCTS, FRAMES,
+# SIZE, STEP, CELL, DENSE, DENSE_SIZES, TUNE pass to bench/gpu.sh.
 set -uo pipefail
 OUTDIR=${1:?usage: scripts/device-check.sh OUTDIR}
 cd "$(dirname "$0")/.."
@@ -74,7 +75,10 @@ if ! "${MK[@]}" all "${tests[@]}" >>"$OUTDIR/build.log" 2>&1; then
 fi
 echo "device-check: build ok"
 rc=0
-if [ "${TESTS:-1}" != 0 ]; then
+if [ "${TESTS:-1}" = cuda ]; then
+    ESSBENCH_PLUGIN_PATH=$BUILD "$BUILD/tests/test_cuda" >"$OUTDIR/tests.log" 2>&1 || rc=1
+    grep -E '^\[  (FAILED|SKIPPED|PASSED) \]|case [0-9]' "$OUTDIR/tests.log" | head -40
+elif [ "${TESTS:-1}" != 0 ]; then
     # The whole suite (unit tests, then tests/cli), GPU tests enabled.
     BUILD=$BUILD ESSBENCH_PLUGIN_PATH=$BUILD tests/run.sh "${tests[@]}" >"$OUTDIR/tests.log" 2>&1 || rc=1
     grep -E '^\[  (FAILED|SKIPPED) \]|passed, .* failed|^\[ CLI|FAIL|Error|error' "$OUTDIR/tests.log" | sort -u | head -40

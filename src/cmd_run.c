@@ -4,11 +4,13 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <strings.h>
 
 #include "cli.h"
 #include "commands.h"
 #include "essbench/image.h"
 #include "essbench/outfile.h"
+#include "essbench/treedump.h"
 #include "progress.h"
 #include "run_options.h"
 #include "run_report.h"
@@ -27,8 +29,10 @@ static void frame_name(const ess_run_options *o, uint32_t frame, char *out, size
     }
 }
 
+/* keep0 (optional, unallocated) receives frame 0's image: what a PNG tree
+ * dump draws on. */
 static ess_status render_orbit(const ess_run_options *o, const ess_volume *vol, ess_session *rs,
-                               ess_run_report *rep, ess_error *err)
+                               ess_run_report *rep, ess_image *keep0, ess_error *err)
 {
     ess_render_params rp = {(float)o->step, (float)o->ert};
     ess_image img = {0, 0, NULL};
@@ -42,9 +46,16 @@ static ess_status render_orbit(const ess_run_options *o, const ess_volume *vol, 
     ess_progress_begin("render");
     for (uint32_t f = 0; !st && f < o->frames; f++) {
         int want_image = o->image_path && (o->image_every_frame || f == 0);
+        int keep = keep0 && f == 0;
         ess_camera_orbit(&cam, vol->dims, vol->spacing, o->width, o->height, f, o->frames, o->elevation);
-        st = rs->be->render(rs->ctx, &cam, &rp, want_image ? img.rgba : NULL, &fr, err);
+        st = rs->be->render(rs->ctx, &cam, &rp, want_image || keep ? img.rgba : NULL, &fr, err);
         if (st) break;
+        if (keep) {
+            /* copied outside the timed render */
+            st = ess_image_alloc(keep0, img.width, img.height, err);
+            if (st) break;
+            memcpy(keep0->rgba, img.rgba, (size_t)img.width * img.height * 4 * sizeof(float));
+        }
         rep->frame_ms[f] = fr.ms;
         rep->frame_samples[f] = fr.samples;
         if (want_image) {
@@ -107,12 +118,28 @@ static ess_status run(const ess_run_options *o, ess_volume *vol, ess_tf *tf, ess
     ess_progress_end();
     if (st) goto done;
     if (accel.kind == ESS_STRUCT_GRID) rep->grid = accel.grid;
+    if (accel.kind == ESS_STRUCT_KD || accel.kind == ESS_STRUCT_LBVH || accel.kind == ESS_STRUCT_HYBRID) {
+        rep->has_tree = 1;
+        rep->tree = accel.tree;
+    }
     /* Handing the structure to a different renderer is part of its build. */
     double tu = ess_now_ms();
     st = rs.be->use_accel(rs.ctx, &accel, same ? &rep->load : &rep->build, err);
     if (!same) rep->build_total_ms += ess_now_ms() - tu;
     if (st) goto done;
-    st = render_orbit(o, vol, &rs, rep, err);
+    {
+        const char *dump = o->dump_tree_path;
+        size_t dl = dump ? strlen(dump) : 0;
+        int png = dl > 4 && strcasecmp(dump + dl - 4, ".png") == 0;
+        ess_image frame0 = {0, 0, NULL};
+        st = render_orbit(o, vol, &rs, rep, png ? &frame0 : NULL, err);
+        if (!st && dump) {
+            ess_camera cam0;
+            ess_camera_orbit(&cam0, vol->dims, vol->spacing, o->width, o->height, 0, o->frames, o->elevation);
+            st = ess_tree_dump(dump, &accel.tree, vol->spacing, &frame0, &cam0, err);
+        }
+        ess_image_free(&frame0);
+    }
 done:
     if (!st) {
         rep->ok = 1;
@@ -120,6 +147,8 @@ done:
     }
     rep->grid.range = NULL; /* owned by accel */
     rep->grid.visible = NULL;
+    rep->tree.nodes = NULL;
+    rep->tree.count = 0;
     if (!same) ess_session_close(&rs);
     ess_session_close(&bs);
     ess_accel_free(&accel);

@@ -19,8 +19,16 @@ static const char *const help =
     "goes to stdout.\n"
     "\n" ESS_INPUT_HELP
     "structure and backend:\n"
-    "  --structure S      naive | grid (default grid); --list-structures lists them\n"
+    "  --structure S      naive | grid | kd-shallow | kd-mls32 | kd-mls128 | kd | lbvh\n"
+    "                     (default grid); --list-structures lists them\n"
     "  --cell C           grid macro-cell edge in voxels (default 16)\n"
+    "  --halt H           k-d trees: shallow (leaf below 10% of the root's volume)\n"
+    "                     or deep (leaf at <= 8^3 voxels); default: the structure's\n"
+    "  --mls M            k-d trees: max leaf size, a leaf the cost function makes\n"
+    "                     above M^3 voxels is split in the middle; 0..2048, 0 = none\n"
+    "  --plane-step G     k-d trees: candidate planes on multiples of G voxels\n"
+    "                     (1..4096, default 1)\n"
+    "  --brick B          lbvh: leaf brick edge in voxels (1..256, default 8)\n"
     "  --backend B        render backend: omp | cuda | auto (default auto: cuda if\n"
     "                     available, else omp); an explicit backend that cannot run\n"
     "                     is an error (exit 3)\n"
@@ -41,7 +49,11 @@ static const char *const help =
     "  --stats FILE.json  build, tree and render statistics\n"
     "  --fps-log FILE.csv per-frame log: frame,azimuth_deg,ms,fps,samples\n"
     "  --image FILE       frame 0 as .png (8-bit RGBA: RGB over black, A = opacity)\n"
-    "                     or .exr (float RGBA); a %d in the name writes every frame\n";
+    "                     or .exr (float RGBA); a %d in the name writes every frame\n"
+    "  --dump-tree FILE   tree structures: .csv (one row per node: id,parent,depth,\n"
+    "                     leaf,x0,y0,z0,x1,y1,z1, half-open voxel boxes), .obj (the\n"
+    "                     leaf boxes' edges in world coordinates) or .png (frame 0\n"
+    "                     with the leaf boxes' edges drawn over it)\n";
 
 static int has_ext(const char *path, const char *ext)
 {
@@ -70,7 +82,8 @@ static int valid_backend(const char *b)
 int ess_run_options_parse(int argc, char **argv, ess_run_options *o)
 {
     enum { O_STRUCTURE = ESS_OPT_INPUTS_END, O_BACKEND, O_BUILD_BACKEND, O_THREADS, O_DEVICE, O_FILTER,
-           O_CELL, O_SIZE, O_FRAMES, O_ELEVATION, O_STEP, O_ERT, O_STATS, O_FPS, O_IMAGE };
+           O_CELL, O_SIZE, O_FRAMES, O_ELEVATION, O_STEP, O_ERT, O_STATS, O_FPS, O_IMAGE,
+           O_HALT, O_MLS, O_PLANE_STEP, O_DUMP_TREE, O_BRICK };
     static const struct option opts[] = {
         ESS_INPUT_LONG_OPTIONS,
         {"structure", required_argument, 0, O_STRUCTURE},
@@ -88,6 +101,11 @@ int ess_run_options_parse(int argc, char **argv, ess_run_options *o)
         {"stats", required_argument, 0, O_STATS},
         {"fps-log", required_argument, 0, O_FPS},
         {"image", required_argument, 0, O_IMAGE},
+        {"halt", required_argument, 0, O_HALT},
+        {"mls", required_argument, 0, O_MLS},
+        {"plane-step", required_argument, 0, O_PLANE_STEP},
+        {"dump-tree", required_argument, 0, O_DUMP_TREE},
+        {"brick", required_argument, 0, O_BRICK},
         {"list-structures", no_argument, 0, 'L'},
         {"help", no_argument, 0, 'h'},
         {0, 0, 0, 0},
@@ -192,6 +210,32 @@ int ess_run_options_parse(int argc, char **argv, ess_run_options *o)
             }
             o->image_path = optarg;
             break;
+        case O_HALT:
+            if (!strcmp(optarg, "shallow")) o->halt = ESS_HALT_SHALLOW;
+            else if (!strcmp(optarg, "deep")) o->halt = ESS_HALT_DEEP;
+            else return ess_usage_error(cmd, "--halt '%s': expected shallow or deep", optarg);
+            o->have_halt = 1;
+            break;
+        case O_MLS:
+            if (ess_parse_u32_range(optarg, 0, 2048, &o->mls)) return ess_usage_error(cmd, "--mls '%s': expected 0..2048 (0: none)", optarg);
+            o->have_mls = 1;
+            break;
+        case O_PLANE_STEP:
+            if (ess_parse_u32_range(optarg, 1, 4096, &o->plane_step)) return ess_usage_error(cmd, "--plane-step '%s': expected 1..4096 voxels", optarg);
+            o->have_plane_step = 1;
+            break;
+        case O_DUMP_TREE:
+            if (has_ext(optarg, ".png")) {
+                if (!ess_image_have_png()) return ess_usage_error(cmd, "--dump-tree '%s': built without PNG support", optarg);
+            } else if (!has_ext(optarg, ".csv") && !has_ext(optarg, ".obj")) {
+                return ess_usage_error(cmd, "--dump-tree '%s': expected a .csv, .obj or .png file name", optarg);
+            }
+            o->dump_tree_path = optarg;
+            break;
+        case O_BRICK:
+            if (ess_parse_u32_range(optarg, 1, 256, &o->brick)) return ess_usage_error(cmd, "--brick '%s': expected 1..256 voxels", optarg);
+            o->have_brick = 1;
+            break;
         case ':': return ess_usage_error(cmd, "option '%s' needs a value", argv[optind - 1]);
         default: return ess_usage_error(cmd, "unknown option '%s'", argv[optind - 1]);
         }
@@ -201,5 +245,20 @@ int ess_run_options_parse(int argc, char **argv, ess_run_options *o)
     if (!o->in.tf_path) return ess_usage_error(cmd, "--tf is required");
     o->params = o->structure->defaults;
     if (o->have_cell) o->params.cell = o->cell;
+    /* The k-d options shape the tree part of a structure; elsewhere they
+     * would be silently ignored, so they are refused. */
+    const ess_structure_kind kind = o->params.kind;
+    const int kd = kind == ESS_STRUCT_KD || kind == ESS_STRUCT_HYBRID;
+    const char *kd_opt = o->have_halt ? "--halt" : o->have_mls ? "--mls" : o->have_plane_step ? "--plane-step" : NULL;
+    if (kd_opt && !kd)
+        return ess_usage_error(cmd, "%s applies to k-d tree structures only, not to '%s'", kd_opt, o->structure->name);
+    if (o->have_halt) o->params.halt = o->halt;
+    if (o->have_mls) o->params.mls = o->mls;
+    if (o->have_plane_step) o->params.plane_step = o->plane_step;
+    if (o->have_brick && kind != ESS_STRUCT_LBVH)
+        return ess_usage_error(cmd, "--brick applies to lbvh only, not to '%s'", o->structure->name);
+    if (o->have_brick) o->params.brick = o->brick;
+    if (o->dump_tree_path && kind != ESS_STRUCT_KD && kind != ESS_STRUCT_LBVH && kind != ESS_STRUCT_HYBRID)
+        return ess_usage_error(cmd, "--dump-tree: '%s' is not a tree structure", o->structure->name);
     return ESS_OK;
 }

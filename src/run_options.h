@@ -15,6 +15,12 @@ typedef struct ess_run_options {
     ess_build_params params;    /* the structure's defaults with options applied */
     int have_cell;
     uint32_t cell;
+    int have_halt, have_mls, have_plane_step;   /* k-d tree options given */
+    ess_kd_halt halt;
+    uint32_t mls, plane_step;
+    int have_brick;                /* --brick given (lbvh) */
+    uint32_t brick;
+    const char *dump_tree_path;    /* --dump-tree: .csv, .obj or .png */
     uint32_t width, height, frames;
     double elevation, step, ert;   /* ert > 1: off */
     const char *stats_path, *fps_path, *image_path;

@@ -8,6 +8,7 @@
 
 #include "essbench/outfile.h"
 #include "essbench/stats.h"
+#include "essbench/tree_stats.h"
 
 ess_status ess_run_report_init(ess_run_report *r, uint32_t frames, ess_error *err)
 {
@@ -72,7 +73,7 @@ static void phases_json(ess_json *j, const char *key, const ess_phases *ph)
 }
 
 static void write_stats(FILE *fp, const ess_run_options *o, const ess_volume *vol, const ess_tf *tf,
-                        const ess_run_report *r)
+                        const ess_run_report *r, const ess_tree_stats *ts)
 {
     frame_summary s = summarize(r);
     ess_json j;
@@ -127,6 +128,16 @@ static void write_stats(FILE *fp, const ess_run_options *o, const ess_volume *vo
         ess_json_uint(&j, "occupied_cells", r->grid.visible_count);
         ess_json_object_end(&j);
     }
+    if (r->has_tree) {
+        ess_json_object_begin(&j, "tree");
+        ess_json_uint(&j, "nodes", ts->nodes);
+        ess_json_uint(&j, "leaves", ts->leaves);
+        ess_json_uint(&j, "height", ts->height);
+        ess_json_uint(&j, "leaf_voxels", ts->leaf_voxels);
+        ess_json_uint(&j, "occupied_voxels", ts->occupied_voxels);
+        ess_json_uint(&j, "bytes", ts->bytes);
+        ess_json_object_end(&j);
+    }
     ess_json_object_begin(&j, "render");
     ess_json_uint(&j, "width", o->width);
     ess_json_uint(&j, "height", o->height);
@@ -160,6 +171,9 @@ ess_status ess_run_report_write(const ess_run_options *o, const ess_volume *vol,
 {
     ess_outfile out;
     ess_status st;
+    ess_tree_stats ts;
+    memset(&ts, 0, sizeof ts);
+    if (r->has_tree && (st = ess_tree_stats_compute(&r->tree, r->occupancy.occupied_voxels, &ts, err))) return st;
     if (o->fps_path) {
         if ((st = ess_outfile_begin(&out, o->fps_path, 1, err))) return st;
         write_fps(out.fp, r);
@@ -167,13 +181,17 @@ ess_status ess_run_report_write(const ess_run_options *o, const ess_volume *vol,
     }
     if (o->stats_path) {
         if ((st = ess_outfile_begin(&out, o->stats_path, 1, err))) return st;
-        write_stats(out.fp, o, vol, tf, r);
+        write_stats(out.fp, o, vol, tf, r, &ts);
         if ((st = ess_outfile_commit(&out, err))) return st;
     } else {
         frame_summary s = summarize(r);
-        printf("structure=%s build_backend=%s render_backend=%s build_ms=%.3f fps=%.2f ms_mean=%.3f "
+        char tree[96] = "";
+        if (r->has_tree)
+            snprintf(tree, sizeof tree, " nodes=%llu height=%llu", (unsigned long long)ts.nodes,
+                     (unsigned long long)ts.height);
+        printf("structure=%s build_backend=%s render_backend=%s build_ms=%.3f%s fps=%.2f ms_mean=%.3f "
                "samples_per_frame=%.0f occupied_fraction=%.6f\n",
-               o->structure->name, r->build_backend, r->render_backend, r->build_total_ms, s.fps_mean, s.mean,
+               o->structure->name, r->build_backend, r->render_backend, r->build_total_ms, tree, s.fps_mean, s.mean,
                s.samples_mean, (double)r->occupancy.occupied_voxels / (double)vol->voxels);
     }
     return ESS_OK;

@@ -14,6 +14,8 @@ typedef struct ess_run_report {
     ess_phases build;          /* the structure's build phases */
     double build_total_ms;
     ess_grid grid;             /* borrowed view, count == 0 if none */
+    int has_tree;              /* the structure is a hierarchy (even an empty one) */
+    ess_hierarchy tree;        /* borrowed view of it */
     uint32_t frames;
     double *frame_ms;
     uint64_t *frame_samples;

@@ -118,8 +118,7 @@ static void test_device_out_of_range(void **state)
  * and the OpenMP backend, every voxel type, linear and texture read paths. */
 static void brute_mask(const ess_volume *vol, const ess_tf *tf, uint8_t *mask, uint64_t *occ)
 {
-    ess_tf_lut lut = {tf->rgba, tf->entries, (float)tf->lo,
-                      (float)((double)(tf->entries - 1) / (tf->hi - tf->lo))};
+    ess_tf_lut lut = ess_tf_lut_of(tf);
     const int64_t X = (int64_t)vol->dims[0], Y = (int64_t)vol->dims[1], Z = (int64_t)vol->dims[2];
     *occ = 0;
     for (int64_t z = 0; z < Z; z++)
@@ -144,8 +143,10 @@ static void brute_mask(const ess_volume *vol, const ess_tf *tf, uint8_t *mask, u
             }
 }
 
+/* path 0: the default (linear copy; packed kernel for uint8), 1: the
+ * generic kernel on the linear copy, 2: the generic kernel on the texture. */
 static void check_classify_case(const uint64_t dims[3], ess_voxel_type type, test_pattern pat, uint64_t seed,
-                                int nans, int linear)
+                                int nans, int path)
 {
     const ess_backend_v1 *gpu = cuda_or_skip(), *cpu = omp();
     void *buf = make_voxels(dims, type, pat, seed);
@@ -157,7 +158,8 @@ static void check_classify_case(const uint64_t dims[3], ess_voxel_type type, tes
     assert_non_null(mg);
     assert_non_null(mc);
     assert_non_null(mb);
-    if (!linear) setenv("ESSBENCH_CUDA_LINEAR", "0", 1);
+    if (path == 1) setenv("ESSBENCH_CUDA_PACKED", "0", 1);
+    if (path == 2) setenv("ESSBENCH_CUDA_LINEAR", "0", 1);
     for (int t = 0; t < 3; t++) {
         ess_tf tf;
         double lo = vol.value_min, hi = vol.value_max;
@@ -189,6 +191,7 @@ static void check_classify_case(const uint64_t dims[3], ess_voxel_type type, tes
         ess_tf_free(&tf);
     }
     unsetenv("ESSBENCH_CUDA_LINEAR");
+    unsetenv("ESSBENCH_CUDA_PACKED");
     free(mg);
     free(mc);
     free(mb);
@@ -209,10 +212,14 @@ static void test_classify_matches(void **state)
         {{1, 1, 1}, ESS_VOXEL_F32, PATTERN_NOISE, 0},
         {{20, 17, 9}, ESS_VOXEL_F64, PATTERN_SHELL, 1},
         {{129, 3, 2}, ESS_VOXEL_U8, PATTERN_NOISE, 0},
+        {{256, 17, 12}, ESS_VOXEL_U8, PATTERN_BLOBS, 0},
+        {{130, 9, 20}, ESS_VOXEL_U8, PATTERN_SHELL, 0},
+        {{1, 1, 1}, ESS_VOXEL_U8, PATTERN_NOISE, 0},
+        {{5, 70, 3}, ESS_VOXEL_U8, PATTERN_NOISE, 0},
     };
     for (size_t c = 0; c < sizeof cases / sizeof cases[0]; c++)
-        for (int linear = 1; linear >= 0; linear--)
-            check_classify_case(cases[c].dims, cases[c].type, cases[c].pat, 100 + c, cases[c].nans, linear);
+        for (int path = 0; path < 3; path++)
+            check_classify_case(cases[c].dims, cases[c].type, cases[c].pat, 100 + c, cases[c].nans, path);
 }
 
 /* ------------------------------------------------------------------------ */
@@ -320,12 +327,15 @@ static const image_case image_cases[] = {
 };
 #define NCASES (sizeof image_cases / sizeof image_cases[0])
 
-static void open_case(const image_case *ic, size_t c, void **buf, ess_volume *vol, ess_tf *tf)
+/* tf gets narrow spikes between integer values (the post-classification
+ * case); smooth (optional) a TF of ramps only. */
+static void open_case(const image_case *ic, size_t c, void **buf, ess_volume *vol, ess_tf *tf, ess_tf *smooth)
 {
     *buf = make_voxels(ic->dims, ic->type, ic->pat, 700 + c);
     ess_error err;
     assert_int_equal(ess_volume_wrap(*buf, ic->dims, ic->type, ic->spacing, vol, &err), ESS_OK);
     make_tf(vol->value_min, vol->value_max, 800 + c, 1, tf);
+    if (smooth) make_tf(vol->value_min, vol->value_max, 850 + c, 0, smooth);
 }
 
 static void test_grid_equals_naive_gpu(void **state)
@@ -338,7 +348,7 @@ static void test_grid_equals_naive_gpu(void **state)
             void *buf;
             ess_volume vol;
             ess_tf tf;
-            open_case(&image_cases[c], c, &buf, &vol, &tf);
+            open_case(&image_cases[c], c, &buf, &vol, &tf, NULL);
             void *ctx = open_ctx(gpu, &vol, &tf, (ess_filter)filter);
             ess_build_params bp = {.kind = ESS_STRUCT_GRID, .cell = image_cases[c].cell};
             ess_accel grid;
@@ -380,6 +390,13 @@ static void test_grid_equals_naive_gpu(void **state)
         }
 }
 
+/* The software filter against the CPU on the spiky TF: the same
+ * arithmetic (to the ulps of the opacity correction's pow, and bit for bit
+ * at step 1, where no pow is taken). The hardware filter on a smooth TF:
+ * 9-bit weights move a sample by up to 1/512 of a corner difference, which
+ * decides hit or miss of a spike 0.2 wide, so spikes would measure the
+ * filter's coarseness, not the backend. Samples: the same lattice and the
+ * same DDA, so the same counts as the CPU for both filters. */
 static void test_gpu_matches_cpu(void **state)
 {
     (void)state;
@@ -388,45 +405,57 @@ static void test_gpu_matches_cpu(void **state)
     for (size_t c = 0; c < NCASES; c++) {
         void *buf;
         ess_volume vol;
-        ess_tf tf;
-        open_case(&image_cases[c], c, &buf, &vol, &tf);
-        void *cc = open_ctx(cpu, &vol, &tf, ESS_FILTER_SW);
-        void *gs = open_ctx(gpu, &vol, &tf, ESS_FILTER_SW), *gh = open_ctx(gpu, &vol, &tf, ESS_FILTER_HW);
+        ess_tf tf, smooth;
+        open_case(&image_cases[c], c, &buf, &vol, &tf, &smooth);
+        void *cs = open_ctx(cpu, &vol, &tf, ESS_FILTER_SW), *ch = open_ctx(cpu, &vol, &smooth, ESS_FILTER_SW);
+        void *gs = open_ctx(gpu, &vol, &tf, ESS_FILTER_SW), *gh = open_ctx(gpu, &vol, &smooth, ESS_FILTER_HW);
         ess_build_params bp = {.kind = ESS_STRUCT_GRID, .cell = image_cases[c].cell};
-        ess_accel grid;
+        ess_accel grid_s, grid_h;
         ess_error err;
-        assert_int_equal(cpu->build(cc, &bp, &grid, NULL, &err), ESS_OK);
+        assert_int_equal(cpu->build(cs, &bp, &grid_s, NULL, &err), ESS_OK);
+        assert_int_equal(cpu->build(ch, &bp, &grid_h, NULL, &err), ESS_OK);
         for (int traversal = 0; traversal < 2; traversal++) {
-            const ess_accel *acc = traversal ? &grid : NULL;
-            assert_int_equal(cpu->use_accel(cc, acc, NULL, &err), ESS_OK);
-            assert_int_equal(gpu->use_accel(gs, acc, NULL, &err), ESS_OK);
-            assert_int_equal(gpu->use_accel(gh, acc, NULL, &err), ESS_OK);
+            assert_int_equal(cpu->use_accel(cs, traversal ? &grid_s : NULL, NULL, &err), ESS_OK);
+            assert_int_equal(gpu->use_accel(gs, traversal ? &grid_s : NULL, NULL, &err), ESS_OK);
+            assert_int_equal(cpu->use_accel(ch, traversal ? &grid_h : NULL, NULL, &err), ESS_OK);
+            assert_int_equal(gpu->use_accel(gh, traversal ? &grid_h : NULL, NULL, &err), ESS_OK);
             for (size_t v = 0; v < NVIEWS; v++) {
-                uint64_t sc, ss, sh;
+                uint64_t scs, sch, sgs, sgh;
                 float step = image_cases[c].step;
-                float *ic = render_view(cpu, cc, &vol, W, H, views[v].frame, views[v].frames, views[v].elev, step, &sc);
-                float *is = render_view(gpu, gs, &vol, W, H, views[v].frame, views[v].frames, views[v].elev, step, &ss);
-                float *ih = render_view(gpu, gh, &vol, W, H, views[v].frame, views[v].frames, views[v].elev, step, &sh);
-                /* Same lattice, same DDA: the same samples. */
-                assert_int_equal(ss, sc);
-                assert_int_equal(sh, sc);
-                img_diff ds = diff_images(ic, is, (size_t)W * H), dh = diff_images(ic, ih, (size_t)W * H);
-                if (ds.max_abs > 2.0 / 255.0 || ds.rmse > 1e-3 || dh.rmse > 5e-3)
-                    print_message("case %zu view %zu traversal %d: sw max %g rmse %g, hw max %g rmse %g\n", c, v,
-                                  traversal, ds.max_abs, ds.rmse, dh.max_abs, dh.rmse);
+                uint32_t fr = views[v].frame, frs = views[v].frames;
+                double el = views[v].elev;
+                float *ics = render_view(cpu, cs, &vol, W, H, fr, frs, el, step, &scs);
+                float *igs = render_view(gpu, gs, &vol, W, H, fr, frs, el, step, &sgs);
+                float *ich = render_view(cpu, ch, &vol, W, H, fr, frs, el, step, &sch);
+                float *igh = render_view(gpu, gh, &vol, W, H, fr, frs, el, step, &sgh);
+                img_diff ds = diff_images(ics, igs, (size_t)W * H), dh = diff_images(ich, igh, (size_t)W * H);
+                if (sgs != scs || sgh != sch || ds.max_abs > 2.0 / 255.0 || ds.rmse > 1e-3 || dh.rmse > 5e-3 ||
+                    (step == 1.0f && ds.max_abs != 0.0))
+                    print_message("case %zu view %zu traversal %d: samples cpu %llu gpu %llu (hw: %llu %llu); "
+                                  "sw max %g rmse %g identical %g; hw max %g rmse %g\n",
+                                  c, v, traversal, (unsigned long long)scs, (unsigned long long)sgs,
+                                  (unsigned long long)sch, (unsigned long long)sgh, ds.max_abs, ds.rmse,
+                                  ds.identical, dh.max_abs, dh.rmse);
+                assert_int_equal(sgs, scs);
+                assert_int_equal(sgh, sch);
                 assert_true(ds.max_abs <= 2.0 / 255.0);
                 assert_true(ds.rmse <= 1e-3);
+                if (step == 1.0f) assert_true(ds.max_abs == 0.0);
                 assert_true(dh.rmse <= 5e-3);
-                free(ic);
-                free(is);
-                free(ih);
+                free(ics);
+                free(igs);
+                free(ich);
+                free(igh);
             }
         }
-        ess_accel_free(&grid);
-        cpu->destroy(cc);
+        ess_accel_free(&grid_s);
+        ess_accel_free(&grid_h);
+        cpu->destroy(cs);
+        cpu->destroy(ch);
         gpu->destroy(gs);
         gpu->destroy(gh);
         ess_tf_free(&tf);
+        ess_tf_free(&smooth);
         ess_volume_close(&vol);
         free(buf);
     }

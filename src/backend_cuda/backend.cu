@@ -86,6 +86,8 @@ static ess_status cuda_create(const ess_backend_config *cfg, void **ctx, ess_dev
     const char *blk = getenv("ESSBENCH_CUDA_BLOCK"), *stf = getenv("ESSBENCH_CUDA_SMEM_TF");
     c->render_block = blk && strcmp(blk, "256") == 0 ? 256u : 128u;
     c->smem_tf = !(stf && strcmp(stf, "0") == 0);
+    const char *pk = getenv("ESSBENCH_CUDA_PACKED");
+    c->classify_packed = !(pk && strcmp(pk, "0") == 0);
     snprintf(c->device_name, sizeof c->device_name, "%s", info->name);
     c->total_mem = prop.totalGlobalMem;
     for (int a = 0; a < 3; a++) c->max_tex3d[a] = prop.maxTexture3D[a];

@@ -20,6 +20,14 @@
 /* Pinned staging for the upload: two buffers of this size, so that the host
  * copy of one slab overlaps the device copy of the previous. */
 #define ESS_CUDA_STAGING_BYTES ((size_t)32 << 20)
+/* The linear copy's row layout: ESS_CUDA_LIN_LEAD elements of the first
+ * voxel, the row, then copies of the last voxel up to a pitch that is a
+ * multiple of 16 elements with at least 4 of them after the row. Reading x
+ * in [-4, pitch-4) is then clamp-to-edge for free, and word loads of
+ * uint8 rows are aligned. */
+#define ESS_CUDA_LIN_LEAD 4u
+static inline uint32_t ess_cuda_lin_pitch(uint64_t dx) { return (uint32_t)((dx + 8u + 15u) & ~(uint64_t)15u); }
+
 /* Device memory left free after the volume for the grid, masks and images. */
 #define ESS_CUDA_RESERVE_BYTES ((size_t)512 << 20)
 
@@ -43,6 +51,7 @@ typedef struct ess_cuda_ctx {
     int will_render;           /* 0: build only, so no texture array (linear copy only) */
     unsigned render_block;     /* threads per render block: 128 or 256 */
     int smem_tf;               /* TF alpha pairs in shared memory where they fit */
+    int classify_packed;       /* uint8: the four-voxels-per-thread kernel */
     char device_name[256];
     size_t total_mem;
     int max_tex3d[3];
@@ -60,7 +69,11 @@ typedef struct ess_cuda_ctx {
     cudaTextureObject_t tex_filter;  /* linear filtering, normalised float for integers */
     cudaTextureObject_t tex_point;   /* point sampling, element type */
     float hw_scale;            /* normalised texture value -> data units */
-    void *d_linear;            /* x-fastest copy for classify/ranges (NULL if it didn't fit) */
+    void *d_linear;            /* x-fastest copy for classify/ranges (NULL if it didn't fit):
+                                  rows of lin_pitch elements, voxel x at element
+                                  ESS_CUDA_LIN_LEAD + x, the padding on both sides
+                                  holding copies of the row's edge voxels */
+    uint32_t lin_pitch;        /* elements per row of d_linear */
 
     /* The transfer function. */
     int have_tf;
@@ -145,6 +158,17 @@ static inline ess_status ess_cuda_elapsed(ess_cuda_ctx *c, const char *what, dou
     ESS_CU(err, cudaEventElapsedTime(&f, c->ev0, c->ev1), "cudaEventElapsedTime(%s)", what);
     *ms = (double)f;
     return ESS_OK;
+}
+
+/* Every transfer goes through the context's stream and is waited for: the
+ * stream is non-blocking, so a plain cudaMemcpy (legacy default stream)
+ * would not be ordered with the kernels, and a pageable host-to-device copy
+ * returns before its DMA has landed. */
+static inline cudaError_t ess_cuda_copy(ess_cuda_ctx *c, void *dst, const void *src, size_t bytes,
+                                        cudaMemcpyKind kind)
+{
+    cudaError_t e = cudaMemcpyAsync(dst, src, bytes, kind, c->stream);
+    return e == cudaSuccess ? cudaStreamSynchronize(c->stream) : e;
 }
 
 /* Grows a device buffer to at least bytes (contents not kept). */

@@ -91,17 +91,19 @@ __global__ void __launch_bounds__(CL_THREADS) classify_kernel(R rd, classify_arg
     test.init(a);
     if (tid == 0) bricks_sh = 0u;
 
-    /* This thread's share of the halo tile: clamped coordinates, fixed for
-     * every plane. */
-    int gx[CL_PER_THREAD], gy[CL_PER_THREAD], sx[CL_PER_THREAD], sy[CL_PER_THREAD];
+    /* This thread's share of the halo tile: clamped coordinates, their
+     * offset inside a plane and the shared-memory slot, fixed for every
+     * plane. */
+    int gx[CL_PER_THREAD], gy[CL_PER_THREAD], slot[CL_PER_THREAD];
+    size_t off[CL_PER_THREAD];
 #pragma unroll
     for (int j = 0; j < CL_PER_THREAD; j++) {
         int i = tid + j * CL_THREADS;
         int lx = i % (CL_TX + 2), ly = i / (CL_TX + 2);
-        sx[j] = lx;
-        sy[j] = ly;
+        slot[j] = ly * (CL_TX + 2) + lx;
         gx[j] = min(max(x0 - 1 + lx, 0), a.dx - 1);
         gy[j] = min(max(y0 - 1 + ly, 0), a.dy - 1);
+        off[j] = rd.in_plane(gx[j], gy[j]);
     }
 
     T pn = T(0), px = T(0), qn = T(0), qx = T(0);   /* in-plane min/max of planes z-1, z */
@@ -109,10 +111,11 @@ __global__ void __launch_bounds__(CL_THREADS) classify_kernel(R rd, classify_arg
     unsigned warp_bricks = 0u, block_bricks = 0u;
     for (int zi = z0 - 1, plane = 0; zi <= z1; zi++, plane++) {
         const int b = plane & 1;
-        const int gz = min(max(zi, 0), a.dz - 1);
+        const typename R::plane_t pl = rd.plane(min(max(zi, 0), a.dz - 1));
+        T *tb = &tile[b][0][0];
 #pragma unroll
         for (int j = 0; j < CL_PER_THREAD; j++)
-            if (tid + j * CL_THREADS < CL_TILE) tile[b][sy[j]][sx[j]] = rd.at(gx[j], gy[j], gz);
+            if (tid + j * CL_THREADS < CL_TILE) tb[slot[j]] = rd.get(pl, off[j], gx[j], gy[j]);
         __syncthreads();
 
         T cn = tile[b][ty][tx], cx = cn;
@@ -158,14 +161,170 @@ __global__ void __launch_bounds__(CL_THREADS) classify_kernel(R rd, classify_arg
     if (tid == 0 && block_bricks) atomicAdd(&a.counters[1], (unsigned long long)block_bricks);
 }
 
+/* ---- uint8, four voxels per thread ---------------------------------------
+ * The same rule on packed data: a thread owns four consecutive voxels, held
+ * as two u16x2 words, and Hopper's DPX min/max (VIMNMX3.U16x2: three inputs,
+ * two lanes) folds them, so one instruction does the work of six scalar
+ * ones. The plane tile (128x8 plus halo) is loaded as aligned 32-bit words
+ * from the pitched linear copy, whose padding already holds the clamped
+ * edge voxels, and widened to u16x2 in shared memory. Most voxels of a
+ * sparse volume are rejected by one comparison: if every maximum is below
+ * V0, the smallest value whose range [0, V0] can reach alpha > 0, none of
+ * the four is occupied. Bit-identical to the generic kernel (the tests run
+ * both). */
+#define C8_TX 32
+#define C8_W (4 * C8_TX)            /* voxels per tile row */
+#define C8_WORDS ((C8_W + 8) / 2)    /* u16x2 words per tile row: x0-4 .. x0+131 */
+#define C8_SRC ((C8_W + 8) / 4)      /* source words (4 voxels) per tile row */
+#define C8_LOADS ((CL_TY + 2) * C8_SRC)
+#define C8_PER_THREAD ((C8_LOADS + CL_THREADS - 1) / CL_THREADS)
+
+__global__ void __launch_bounds__(CL_THREADS) classify_u8_kernel(const uint8_t *lin, uint32_t pitch, classify_args a)
+{
+    __shared__ __align__(16) uint32_t tile[2][CL_TY + 2][C8_WORDS];
+    __shared__ uint32_t lo_count[256], hi_count[256];
+    __shared__ unsigned bricks_sh;
+    __shared__ int v0_sh;
+
+    const int tx = threadIdx.x, ty = threadIdx.y, tid = ty * C8_TX + tx, lane = tid & 31;
+    const int x0 = blockIdx.x * C8_W, y0 = blockIdx.y * CL_TY;
+    const int xv = x0 + 4 * tx, y = y0 + ty;
+    const int z0 = blockIdx.z * CL_ZR, z1 = min(z0 + CL_ZR, a.dz);
+
+    if (tid == 0) {
+        bricks_sh = 0u;
+        v0_sh = 256;
+    }
+    for (int v = tid; v < 256; v += CL_THREADS) {
+        float p = ess_tf_pos(&a.lut, (float)v);
+        uint32_t i0 = (uint32_t)p, i1 = (uint32_t)p;
+        if ((float)i1 < p) i1++;
+        lo_count[v] = a.prefix[i0];
+        hi_count[v] = a.prefix[i1 + 1];
+    }
+    __syncthreads();
+    /* V0: hi_count[mx] > lo_count[mn] >= lo_count[0] needs mx >= V0. */
+    for (int v = tid; v < 256; v += CL_THREADS)
+        if (hi_count[v] > lo_count[0]) atomicMin(&v0_sh, v);
+    /* (v0_sh is read after the first plane barrier.) */
+
+    /* The voxels of this thread that exist, as a 4-bit mask. */
+    unsigned valid = 0u;
+    if (y < a.dy)
+        for (int i = 0; i < 4; i++) valid |= (xv + i < a.dx ? 1u : 0u) << i;
+
+    /* This thread's source words of each plane: byte offset in the plane
+     * (word index clamped to the row's last word, all padding) and slot. */
+    const uint32_t kmax = pitch / 4u - 1u;
+    size_t off[C8_PER_THREAD];
+    int slot[C8_PER_THREAD];
+#pragma unroll
+    for (int j = 0; j < C8_PER_THREAD; j++) {
+        int i = tid + j * CL_THREADS;
+        int r = i / C8_SRC, w = i % C8_SRC;
+        int gy = min(max(y0 - 1 + r, 0), a.dy - 1);
+        uint32_t k = min((uint32_t)(x0 / 4 + w), kmax);
+        off[j] = (size_t)gy * pitch + 4u * k;
+        slot[j] = r * C8_WORDS + 2 * w;
+    }
+
+    uint32_t pA = 0, pB = 0, PA = 0, PB = 0, qA = 0, qB = 0, QA = 0, QB = 0; /* min (lower) / max (upper) */
+    unsigned long long occupied = 0;
+    unsigned warp_bricks = 0u, block_bricks = 0u;
+    const size_t plane_bytes = (size_t)a.dy * pitch;
+    for (int zi = z0 - 1, plane = 0; zi <= z1; zi++, plane++) {
+        const int b = plane & 1;
+        const uint8_t *pl = lin + (size_t)min(max(zi, 0), a.dz - 1) * plane_bytes;
+        uint32_t *tb = &tile[b][0][0];
+#pragma unroll
+        for (int j = 0; j < C8_PER_THREAD; j++)
+            if (tid + j * CL_THREADS < C8_LOADS) {
+                uint32_t w = __ldg((const unsigned int *)(pl + off[j]));
+                *(uint2 *)(tb + slot[j]) = make_uint2(__byte_perm(w, 0u, 0x4140), __byte_perm(w, 0u, 0x4342));
+            }
+        __syncthreads();
+
+        /* 3x3 in-plane: vertical first on the four words L A B R, then
+         * horizontal with byte permutes. */
+        uint32_t Ln, An, Bn, Rn, Lx, Ax, Bx, Rx;
+        {
+            const uint32_t *r0 = &tile[b][ty][0], *r1 = r0 + C8_WORDS, *r2 = r1 + C8_WORDS;
+            uint2 ab0 = *(const uint2 *)(r0 + 2 + 2 * tx), ab1 = *(const uint2 *)(r1 + 2 + 2 * tx),
+                  ab2 = *(const uint2 *)(r2 + 2 + 2 * tx);
+            uint32_t l0 = r0[1 + 2 * tx], l1 = r1[1 + 2 * tx], l2 = r2[1 + 2 * tx];
+            uint32_t q0 = r0[4 + 2 * tx], q1 = r1[4 + 2 * tx], q2 = r2[4 + 2 * tx];
+            Ln = __vimin3_u16x2(l0, l1, l2);
+            Lx = __vimax3_u16x2(l0, l1, l2);
+            An = __vimin3_u16x2(ab0.x, ab1.x, ab2.x);
+            Ax = __vimax3_u16x2(ab0.x, ab1.x, ab2.x);
+            Bn = __vimin3_u16x2(ab0.y, ab1.y, ab2.y);
+            Bx = __vimax3_u16x2(ab0.y, ab1.y, ab2.y);
+            Rn = __vimin3_u16x2(q0, q1, q2);
+            Rx = __vimax3_u16x2(q0, q1, q2);
+        }
+        uint32_t xm = __byte_perm(An, Ln, 0x1076), xp = __byte_perm(An, Bn, 0x5432), xq = __byte_perm(Bn, Rn, 0x5432);
+        const uint32_t cA = __vimin3_u16x2(xm, An, xp), cB = __vimin3_u16x2(xp, Bn, xq);
+        xm = __byte_perm(Ax, Lx, 0x1076);
+        xp = __byte_perm(Ax, Bx, 0x5432);
+        xq = __byte_perm(Bx, Rx, 0x5432);
+        const uint32_t CA = __vimax3_u16x2(xm, Ax, xp), CB = __vimax3_u16x2(xp, Bx, xq);
+
+        if (plane >= 2) {
+            const int z = zi - 1;
+            const uint32_t nA = __vimin3_u16x2(pA, qA, cA), nB = __vimin3_u16x2(pB, qB, cB);
+            const uint32_t mA = __vimax3_u16x2(PA, QA, CA), mB = __vimax3_u16x2(PB, QB, CB);
+            unsigned nib = 0u;
+            const uint32_t m = __vmaxu2(mA, mB);
+            if (valid && (int)max(m & 0xffffu, m >> 16) >= v0_sh) {
+                nib = (hi_count[mA & 0xffffu] > lo_count[nA & 0xffffu] ? 1u : 0u) |
+                      (hi_count[mA >> 16] > lo_count[nA >> 16] ? 2u : 0u) |
+                      (hi_count[mB & 0xffffu] > lo_count[nB & 0xffffu] ? 4u : 0u) |
+                      (hi_count[mB >> 16] > lo_count[nB >> 16] ? 8u : 0u);
+                nib &= valid;
+                occupied += (unsigned long long)__popc(nib);
+            }
+            unsigned bal = __ballot_sync(0xffffffffu, nib != 0u);
+            warp_bricks |= (bal | (bal >> 1)) & 0x55555555u;   /* brick k = lanes 2k, 2k+1 */
+            if (a.maskbits) {
+                uint32_t t = nib << (4 * (lane & 7));
+                t |= __shfl_xor_sync(0xffffffffu, t, 1);
+                t |= __shfl_xor_sync(0xffffffffu, t, 2);
+                t |= __shfl_xor_sync(0xffffffffu, t, 4);
+                const int wx = x0 + 32 * (lane >> 3);
+                if ((lane & 7) == 0 && y < a.dy && wx < a.dx)
+                    a.maskbits[((size_t)z * (size_t)a.dy + (size_t)y) * a.words_per_row + (size_t)(wx >> 5)] = t;
+            }
+            if (((z + 1) & 7) == 0 || z == z1 - 1) {
+                if (lane == 0 && warp_bricks) atomicOr(&bricks_sh, warp_bricks);
+                warp_bricks = 0u;
+                __syncthreads();
+                if (tid == 0) {
+                    block_bricks += (unsigned)__popc(bricks_sh);
+                    bricks_sh = 0u;
+                }
+            }
+        }
+        pA = qA; pB = qB; PA = QA; PB = QB;
+        qA = cA; qB = cB; QA = CA; QB = CB;
+    }
+    /* Per-thread counts to one atomic per warp. */
+#pragma unroll
+    for (int o = 16; o > 0; o >>= 1) occupied += __shfl_xor_sync(0xffffffffu, occupied, o);
+    if (lane == 0 && occupied) atomicAdd(&a.counters[0], occupied);
+    if (tid == 0 && block_bricks) atomicAdd(&a.counters[1], (unsigned long long)block_bricks);
+}
+
 template <typename T>
 static ess_status launch_classify(ess_cuda_ctx *c, const classify_args &a, ess_error *err)
 {
     dim3 block(CL_TX, CL_TY, 1);
     dim3 grid((unsigned)((a.dx + CL_TX - 1) / CL_TX), (unsigned)((a.dy + CL_TY - 1) / CL_TY),
               (unsigned)((a.dz + CL_ZR - 1) / CL_ZR));
-    if (c->d_linear) {
-        ess_linear_reader<T> rd = {(const T *)c->d_linear, a.dx, a.dy};
+    if (c->d_linear && sizeof(T) == 1 && c->classify_packed) {
+        dim3 g8((unsigned)((a.dx + C8_W - 1) / C8_W), grid.y, grid.z);
+        classify_u8_kernel<<<g8, block, 0, c->stream>>>((const uint8_t *)c->d_linear, c->lin_pitch, a);
+    } else if (c->d_linear) {
+        ess_linear_reader<T> rd = {(const T *)c->d_linear, (int)c->lin_pitch, a.dy};
         classify_kernel<T, ess_linear_reader<T>><<<grid, block, 0, c->stream>>>(rd, a);
     } else {
         ess_texture_reader<T> rd = {c->tex_point};
@@ -227,8 +386,8 @@ ess_status ess_cuda_classify(void *ctx, uint8_t *mask, ess_classify_result *res,
     ess_phases_add(ph, "classify", ms);
 
     unsigned long long cnt[2];
-    ESS_CU(err, cudaMemcpy(cnt, c->d_counters, sizeof cnt, cudaMemcpyDeviceToHost),
-           "cudaMemcpy(classify counters)");
+    ESS_CU(err, ess_cuda_copy(c, cnt, c->d_counters, sizeof cnt, cudaMemcpyDeviceToHost),
+           "cudaMemcpyAsync(classify counters)");
     if (res) {
         res->occupied_voxels = cnt[0];
         res->nonempty_bricks = cnt[1];
@@ -247,11 +406,11 @@ ess_status ess_cuda_classify(void *ctx, uint8_t *mask, ess_classify_result *res,
         if (!hb) return ess_fail(err, ESS_E_NOMEM, "cuda classify: out of host memory for the mask");
         for (size_t r0 = 0; r0 < rows; r0 += slab_rows) {
             size_t nr = rows - r0 < slab_rows ? rows - r0 : slab_rows;
-            cudaError_t e = cudaMemcpy(hb, c->d_maskbits + r0 * row_words, nr * row_words * 4,
+            cudaError_t e = ess_cuda_copy(c, hb, c->d_maskbits + r0 * row_words, nr * row_words * 4,
                                        cudaMemcpyDeviceToHost);
             if (e != cudaSuccess) {
                 free(hb);
-                return ess_cuda_fail(err, e, "cudaMemcpy(occupancy mask rows %zu..%zu)", r0, r0 + nr);
+                return ess_cuda_fail(err, e, "cudaMemcpyAsync(occupancy mask rows %zu..%zu)", r0, r0 + nr);
             }
             for (size_t r = 0; r < nr; r++) {
                 uint8_t *dst = mask + (r0 + r) * (size_t)a.dx;

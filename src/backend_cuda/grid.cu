@@ -79,7 +79,7 @@ static void launch_ranges(ess_cuda_ctx *c, dim3 grid, dim3 block, size_t shmem, 
 {
     const ess_cuda_grid &g = c->grid;
     if (c->d_linear) {
-        ess_linear_reader<T> rd = {(const T *)c->d_linear, c->dims[0], c->dims[1]};
+        ess_linear_reader<T> rd = {(const T *)c->d_linear, (int)c->lin_pitch, c->dims[1]};
         ranges_kernel<T><<<grid, block, shmem, c->stream>>>(rd, c->dims[0], c->dims[1], c->dims[2], C,
                                                            (int)g.cells[0], (int)g.cells[1],
                                                            (float2 *)g.d_range);
@@ -161,8 +161,8 @@ static ess_status remap(ess_cuda_ctx *c, ess_phases *ph, ess_error *err)
     if (st) return st;
     ess_phases_add(ph, "remap", ms);
     unsigned long long n = 0;
-    ESS_CU(err, cudaMemcpy(&n, c->d_counters + 2, sizeof n, cudaMemcpyDeviceToHost),
-           "cudaMemcpy(remap counter)");
+    ESS_CU(err, ess_cuda_copy(c, &n, c->d_counters + 2, sizeof n, cudaMemcpyDeviceToHost),
+           "cudaMemcpyAsync(remap counter)");
     g->visible_count = n;
     g->flags_valid = 1;
     return ESS_OK;
@@ -204,12 +204,12 @@ ess_status ess_cuda_build(void *ctx, const ess_build_params *params, ess_accel *
         return ess_fail(err, ESS_E_NOMEM, "cuda build: out of host memory for %llu grid cells",
                         (unsigned long long)g->count);
     }
-    cudaError_t e = cudaMemcpy(h->range, g->d_range, (size_t)g->count * 2 * sizeof(float),
+    cudaError_t e = ess_cuda_copy(c, h->range, g->d_range, (size_t)g->count * 2 * sizeof(float),
                                cudaMemcpyDeviceToHost);
-    if (e == cudaSuccess) e = cudaMemcpy(h->visible, g->d_visible, (size_t)g->count, cudaMemcpyDeviceToHost);
+    if (e == cudaSuccess) e = ess_cuda_copy(c, h->visible, g->d_visible, (size_t)g->count, cudaMemcpyDeviceToHost);
     if (e != cudaSuccess) {
         ess_grid_free(h);
-        return ess_cuda_fail(err, e, "cudaMemcpy(grid of %llu cells to the host)",
+        return ess_cuda_fail(err, e, "cudaMemcpyAsync(grid of %llu cells to the host)",
                              (unsigned long long)g->count);
     }
     ess_phases_add(ph, "download", ess_cuda_now_ms() - t0);

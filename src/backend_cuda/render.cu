@@ -151,8 +151,8 @@ ess_status ess_cuda_use_accel(void *ctx, const ess_accel *accel, ess_phases *ph,
                    "cudaMalloc(grid flags %s)", ess_cuda_size_str(sz, sizeof sz, (double)g->count));
             c->foreign_cap = g->count;
         }
-        ESS_CU(err, cudaMemcpy(c->d_foreign, g->visible, (size_t)g->count, cudaMemcpyHostToDevice),
-               "cudaMemcpy(grid flags of %llu cells)", (unsigned long long)g->count);
+        ESS_CU(err, ess_cuda_copy(c, c->d_foreign, g->visible, (size_t)g->count, cudaMemcpyHostToDevice),
+               "cudaMemcpyAsync(grid flags of %llu cells)", (unsigned long long)g->count);
         ess_phases_add(ph, "upload", ess_cuda_now_ms() - t0);
         c->d_use_visible = c->d_foreign;
     }
@@ -235,10 +235,10 @@ ess_status ess_cuda_render(void *ctx, const ess_camera *cam, const ess_render_pa
     st = ess_cuda_elapsed(c, grid ? "grid render kernel" : "naive render kernel", &ms, err);
     if (st) return st;
     unsigned long long n = 0;
-    ESS_CU(err, cudaMemcpy(&n, a.samples, sizeof n, cudaMemcpyDeviceToHost), "cudaMemcpy(sample counter)");
+    ESS_CU(err, ess_cuda_copy(c, &n, a.samples, sizeof n, cudaMemcpyDeviceToHost), "cudaMemcpyAsync(sample counter)");
     if (rgba)
-        ESS_CU(err, cudaMemcpy(rgba, c->d_image, pixels * sizeof(float4), cudaMemcpyDeviceToHost),
-               "cudaMemcpy(image %ux%u to the host)", cam->width, cam->height);
+        ESS_CU(err, ess_cuda_copy(c, rgba, c->d_image, pixels * sizeof(float4), cudaMemcpyDeviceToHost),
+               "cudaMemcpyAsync(image %ux%u to the host)", cam->width, cam->height);
     if (res) {
         res->ms = ms;
         res->samples = n;

@@ -172,20 +172,20 @@ __device__ __forceinline__ void ess_cuda_march_grid(const S &sample, const TF &t
     ess_cuda_dda_axis Z = ess_cuda_dda_init(r.o[2], r.d[2], t0, C, g.cells[2]);
     const size_t sy = (size_t)g.cells[0], sz = sy * (size_t)g.cells[1];
     float ta = t0;
-    int32_t ka = 0;   /* first(ta); each segment's end is the next one's start */
     for (;;) {
         /* The OpenMP backend's choice, ties included. */
         int ax = X.tnext < Y.tnext ? (X.tnext < Z.tnext ? 0 : 2) : (Y.tnext < Z.tnext ? 1 : 2);
         float tn = ax == 0 ? X.tnext : (ax == 1 ? Y.tnext : Z.tnext);
         float tb = tn < t1 ? tn : t1;
         if (tb < ta) tb = ta;
-        int32_t kb = ess_lattice_first(tb, t0, m.dt);
-        if (kb > ka && __ldg(g.visible + (size_t)Z.cell * sz + (size_t)Y.cell * sy + (size_t)X.cell) &&
-            ess_cuda_march_range(sample, tf, m, r, t0, ka, kb, acc, n))
+        /* Lattice indices only where samples are taken: first() is a pure
+         * function of the boundary, so skipped cells need no division. */
+        if (__ldg(g.visible + (size_t)Z.cell * sz + (size_t)Y.cell * sy + (size_t)X.cell) &&
+            ess_cuda_march_range(sample, tf, m, r, t0, ess_lattice_first(ta, t0, m.dt),
+                                 ess_lattice_first(tb, t0, m.dt), acc, n))
             return;
         if (tb >= t1) return;
         ta = tb;
-        ka = kb;
         if (ax == 0) ess_cuda_dda_advance(X, C);
         else if (ax == 1) ess_cuda_dda_advance(Y, C);
         else ess_cuda_dda_advance(Z, C);

@@ -28,21 +28,39 @@ template <typename T> __device__ __forceinline__ T ess_vmax(T a, T b) { return b
 template <> __device__ __forceinline__ float ess_vmin<float>(float a, float b) { return fminf(a, b); }
 template <> __device__ __forceinline__ float ess_vmax<float>(float a, float b) { return fmaxf(a, b); }
 
-/* Voxel (x, y, z) with in-range integer coordinates. */
+/* Voxel (x, y, z) with in-range integer coordinates. Kernels that read the
+ * same (x, y) in many planes use plane()/in_plane()/get(): the 64-bit
+ * address arithmetic is then done once per plane, not once per load. */
+/* The pitched linear copy (backend.cuh: rows of `pitch` elements, voxel x
+ * at element 4 + x). */
 template <typename T> struct ess_linear_reader {
     const T *p;
-    int dx, dy;
+    int pitch, dy;
+    typedef const T *plane_t;
     __device__ __forceinline__ T at(int x, int y, int z) const
     {
-        return __ldg(p + ((size_t)z * (size_t)dy + (size_t)y) * (size_t)dx + (size_t)x);
+        return __ldg(p + ((size_t)z * (size_t)dy + (size_t)y) * (size_t)pitch + 4u + (size_t)x);
     }
+    __device__ __forceinline__ plane_t plane(int z) const { return p + (size_t)z * (size_t)dy * (size_t)pitch; }
+    __device__ __forceinline__ size_t in_plane(int x, int y) const
+    {
+        return (size_t)y * (size_t)pitch + 4u + (size_t)x;
+    }
+    __device__ __forceinline__ T get(plane_t pl, size_t off, int, int) const { return __ldg(pl + off); }
 };
 
 template <typename T> struct ess_texture_reader {
     cudaTextureObject_t t;
+    typedef float plane_t;
     __device__ __forceinline__ T at(int x, int y, int z) const
     {
         return tex3D<T>(t, (float)x + 0.5f, (float)y + 0.5f, (float)z + 0.5f);
+    }
+    __device__ __forceinline__ plane_t plane(int z) const { return (float)z + 0.5f; }
+    __device__ __forceinline__ size_t in_plane(int, int) const { return 0; }
+    __device__ __forceinline__ T get(plane_t z, size_t, int x, int y) const
+    {
+        return tex3D<T>(t, (float)x + 0.5f, (float)y + 0.5f, z);
     }
 };
 

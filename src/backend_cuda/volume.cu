@@ -85,17 +85,36 @@ static size_t esize_of(ess_voxel_type type)
     }
 }
 
-/* Copies voxels [first, first+n) of the volume into dst as device elements
- * (float64 is narrowed to float32 here, the same cast the CPU applies). */
-static void stage_voxels(const ess_volume *v, uint64_t first, uint64_t n, void *dst)
+/* Stages `rows` consecutive rows of the volume, starting at row r0
+ * (row = z*dy + y), as pitched rows of device elements: element LEAD + x
+ * holds voxel x, the padding before and after holds copies of the row's
+ * first and last voxel (backend.cuh). float64 is narrowed to float32 here,
+ * the same cast the CPU applies. */
+template <typename T>
+static void fill_edges(T *row, uint64_t dx, uint32_t pitch)
 {
-    if (v->type == ESS_VOXEL_F64) {
-        const double *s = (const double *)v->data + first;
-        float *d = (float *)dst;
-        for (uint64_t i = 0; i < n; i++) d[i] = (float)s[i];
-    } else {
-        size_t es = esize_of(v->type);
-        memcpy(dst, (const char *)v->data + first * es, (size_t)(n * es));
+    for (uint32_t i = 0; i < ESS_CUDA_LIN_LEAD; i++) row[i] = row[ESS_CUDA_LIN_LEAD];
+    for (uint64_t i = ESS_CUDA_LIN_LEAD + dx; i < pitch; i++) row[i] = row[ESS_CUDA_LIN_LEAD + dx - 1];
+}
+
+static void stage_rows(const ess_volume *v, uint64_t r0, uint64_t rows, uint32_t pitch, size_t es, void *dst)
+{
+    const uint64_t dx = v->dims[0];
+    for (uint64_t r = 0; r < rows; r++) {
+        char *row = (char *)dst + r * pitch * es;
+        uint64_t first = (r0 + r) * dx;
+        if (v->type == ESS_VOXEL_F64) {
+            const double *src = (const double *)v->data + first;
+            float *d = (float *)row + ESS_CUDA_LIN_LEAD;
+            for (uint64_t i = 0; i < dx; i++) d[i] = (float)src[i];
+        } else {
+            memcpy(row + ESS_CUDA_LIN_LEAD * es, (const char *)v->data + first * es, (size_t)(dx * es));
+        }
+        switch (es) {
+        case 1: fill_edges((uint8_t *)row, dx, pitch); break;
+        case 2: fill_edges((uint16_t *)row, dx, pitch); break;
+        default: fill_edges((uint32_t *)row, dx, pitch); break;
+        }
     }
 }
 
@@ -113,14 +132,16 @@ static const char *type_name(ess_voxel_type t)
 
 /* The slab upload: z-slabs (or row blocks of one slice, when a slice is
  * larger than a staging buffer) copied from the mapped file into pinned
- * memory and from there, asynchronously, into the array and the linear
- * copy. Host memory stays at two staging buffers whatever the volume. */
+ * memory as pitched rows, and from there, asynchronously, into the array
+ * (which reads the rows' data part) and the linear copy (which takes them
+ * whole). Host memory stays at two staging buffers whatever the volume. */
 static ess_status upload(ess_cuda_ctx *c, const ess_volume *v, ess_error *err)
 {
     const uint64_t dx = (uint64_t)c->dims[0], dy = (uint64_t)c->dims[1], dz = (uint64_t)c->dims[2];
     const size_t es = c->esize;
-    const uint64_t row_bytes = dx * es, slice_bytes = row_bytes * dy;
-    uint64_t total = slice_bytes * dz;
+    const uint32_t pitch = c->lin_pitch;
+    const uint64_t row_bytes = (uint64_t)pitch * es, slice_bytes = row_bytes * dy;
+    const uint64_t total = slice_bytes * dz;
     size_t cap = ESS_CUDA_STAGING_BYTES;
     if ((uint64_t)cap > total) cap = (size_t)total;
     if ((uint64_t)cap < row_bytes) cap = (size_t)row_bytes;
@@ -154,23 +175,24 @@ static ess_status upload(ess_cuda_ctx *c, const ess_volume *v, ess_error *err)
             what = "cudaEventSynchronize(upload slab)";
             e = cudaEventSynchronize(done[buf]);
             if (e != cudaSuccess) break;
-            uint64_t first = (z * dy + y) * dx;
-            uint64_t n = (nz > 1 || ny == dy) ? nz * dy * dx : ny * dx;
-            stage_voxels(v, first, n, stage[buf]);
+            uint64_t r0 = z * dy + y, nrows = nz * ny;   /* ny == dy whenever nz > 1 */
+            stage_rows(v, r0, nrows, pitch, es, stage[buf]);
 
-            cudaMemcpy3DParms p;
-            memset(&p, 0, sizeof p);
-            p.srcPtr = make_cudaPitchedPtr(stage[buf], (size_t)row_bytes, (size_t)dx,
-                                           (size_t)(nz > 1 ? dy : ny));
-            p.dstArray = c->array;
-            p.dstPos = make_cudaPos(0, (size_t)y, (size_t)z);
-            p.extent = make_cudaExtent((size_t)dx, (size_t)ny, (size_t)nz);
-            p.kind = cudaMemcpyHostToDevice;
-            what = "cudaMemcpy3DAsync(volume slab -> array)";
-            if (c->array) e = cudaMemcpy3DAsync(&p, c->stream);
+            if (c->array) {
+                cudaMemcpy3DParms p;
+                memset(&p, 0, sizeof p);
+                p.srcPtr = make_cudaPitchedPtr((char *)stage[buf] + ESS_CUDA_LIN_LEAD * es, (size_t)row_bytes,
+                                               (size_t)dx, (size_t)ny);
+                p.dstArray = c->array;
+                p.dstPos = make_cudaPos(0, (size_t)y, (size_t)z);
+                p.extent = make_cudaExtent((size_t)dx, (size_t)ny, (size_t)nz);
+                p.kind = cudaMemcpyHostToDevice;
+                what = "cudaMemcpy3DAsync(volume slab -> array)";
+                e = cudaMemcpy3DAsync(&p, c->stream);
+            }
             if (e == cudaSuccess && c->d_linear) {
                 what = "cudaMemcpyAsync(volume slab -> linear copy)";
-                e = cudaMemcpyAsync((char *)c->d_linear + first * es, stage[buf], (size_t)(n * es),
+                e = cudaMemcpyAsync((char *)c->d_linear + r0 * row_bytes, stage[buf], (size_t)(nrows * row_bytes),
                                     cudaMemcpyHostToDevice, c->stream);
             }
             if (e == cudaSuccess) {
@@ -244,6 +266,10 @@ ess_status ess_cuda_load_volume(void *ctx, const ess_volume *vol, ess_phases *ph
     c->dtype = dtype;
     c->esize = es;
     c->hw_scale = hw_scale_of(dtype);
+    c->lin_pitch = ess_cuda_lin_pitch(vol->dims[0]);
+    /* The pitched linear copy, plus 16 bytes so that a word load at the end
+     * of the last row stays inside the allocation. */
+    double lin_bytes = (double)c->lin_pitch * (double)vol->dims[1] * (double)vol->dims[2] * (double)es + 16.0;
 
     double t0 = ess_cuda_now_ms();
     cudaError_t e;
@@ -267,13 +293,13 @@ ess_status ess_cuda_load_volume(void *ctx, const ess_volume *vol, ess_phases *ph
     const char *lin_env = getenv("ESSBENCH_CUDA_LINEAR");
     int want_linear = !c->will_render || !(lin_env && strcmp(lin_env, "0") == 0);
     if (want_linear && cudaMemGetInfo(&free_b, &total_b) == cudaSuccess &&
-        (!c->will_render || arr_bytes + (double)ESS_CUDA_RESERVE_BYTES <= (double)free_b)) {
-        e = cudaMalloc(&c->d_linear, (size_t)arr_bytes);
+        (!c->will_render || lin_bytes + (double)ESS_CUDA_RESERVE_BYTES <= (double)free_b)) {
+        e = cudaMalloc(&c->d_linear, (size_t)lin_bytes);
         if (e != cudaSuccess) {
             c->d_linear = NULL;
             if (!c->will_render) {
                 st = ess_cuda_fail(err, e, "cudaMalloc(%s voxels %s)", name,
-                                   ess_cuda_size_str(need, sizeof need, arr_bytes));
+                                   ess_cuda_size_str(need, sizeof need, lin_bytes));
                 ess_cuda_free_volume(c);
                 return st;
             }
@@ -314,16 +340,14 @@ ess_status ess_cuda_load_volume(void *ctx, const ess_volume *vol, ess_phases *ph
     return ESS_OK;
 }
 
-/* The renderer's and classifier's view of the baked table. The same float
- * arithmetic as the OpenMP backend (src/backend_omp/volume.c), so that table
- * positions, and with them occupancy, agree bit for bit. */
+/* The renderer's and classifier's view of the baked table: ess_tf_lut_of
+ * (tf.h), the float arithmetic the OpenMP backend uses too, so that table
+ * positions, and with them occupancy, agree bit for bit; the table itself
+ * is the device copy. */
 static ess_tf_lut lut_of(const ess_tf *tf, const float *d_rgba)
 {
-    ess_tf_lut l;
+    ess_tf_lut l = ess_tf_lut_of(tf);
     l.rgba = d_rgba;
-    l.entries = tf->entries;
-    l.lo = (float)tf->lo;
-    l.inv_step = (float)((double)(tf->entries - 1u) / (tf->hi - tf->lo));
     return l;
 }
 
@@ -354,13 +378,13 @@ ess_status ess_cuda_set_tf(void *ctx, const ess_tf *tf, ess_error *err)
         }
         c->tf_cap = n;
     }
-    cudaError_t e = cudaMemcpy(c->d_tf, tf->rgba, (size_t)n * sizeof(float4), cudaMemcpyHostToDevice);
+    cudaError_t e = ess_cuda_copy(c, c->d_tf, tf->rgba, (size_t)n * sizeof(float4), cudaMemcpyHostToDevice);
     if (e == cudaSuccess)
-        e = cudaMemcpy(c->d_prefix, prefix, ((size_t)n + 1) * sizeof(uint32_t), cudaMemcpyHostToDevice);
+        e = ess_cuda_copy(c, c->d_prefix, prefix, ((size_t)n + 1) * sizeof(uint32_t), cudaMemcpyHostToDevice);
     free(prefix);
     if (e != cudaSuccess) {
         c->have_tf = 0;
-        return ess_cuda_fail(err, e, "cudaMemcpy(transfer function, %u entries)", n);
+        return ess_cuda_fail(err, e, "cudaMemcpyAsync(transfer function, %u entries)", n);
     }
     c->lut = lut_of(tf, (const float *)c->d_tf);
     c->have_tf = 1;

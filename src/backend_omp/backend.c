@@ -7,6 +7,7 @@
 #include <time.h>
 
 #include "omp_backend.h"
+#include "svt.h"
 
 double omp_now_ms(void)
 {
@@ -93,6 +94,10 @@ static ess_status omp_build(void *ctx, const ess_build_params *p, ess_accel *out
         ess_phases_add(ph, "remap", omp_now_ms() - t0);
         return ESS_OK;
     }
+    case ESS_STRUCT_KD:
+        return omp_kd_build(c, p, &out->tree, ph, err);
+    case ESS_STRUCT_LBVH:
+        return omp_lbvh_build(c, p, &out->tree, ph, err);
     default:
         return ess_fail(err, ESS_E_USAGE, "omp: this structure is not implemented yet");
     }

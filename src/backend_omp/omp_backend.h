@@ -30,6 +30,14 @@ ess_status omp_load_volume(void *ctx, const ess_volume *vol, ess_phases *ph, ess
 ess_status omp_set_tf(void *ctx, const ess_tf *tf, ess_error *err);
 ess_status omp_classify(void *ctx, uint8_t *mask, ess_classify_result *res, ess_phases *ph,
                         ess_error *err);
+/* The classification of omp_classify at any brick edge: flags (one byte per
+ * brick of edge `brick`, x fastest, clipped at the volume's far faces) is set
+ * iff the brick holds an occupied voxel region. mask and occupied optional. */
+ess_status omp_classify_bricks(omp_ctx *c, uint32_t brick, uint8_t *mask, uint8_t *flags, uint64_t *occupied,
+                               ess_error *err);
+/* The LBVH over the non-empty bricks (lbvh.c). */
+ess_status omp_lbvh_build(omp_ctx *c, const ess_build_params *p, ess_hierarchy *tree, ess_phases *ph,
+                          ess_error *err);
 ess_status omp_grid_build(omp_ctx *c, uint32_t cell, ess_grid *grid, ess_phases *ph, ess_error *err);
 void omp_grid_remap(const omp_ctx *c, ess_grid *grid);
 ess_status omp_render(void *ctx, const ess_camera *cam, const ess_render_params *rp, float *rgba,

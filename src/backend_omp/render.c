@@ -120,16 +120,18 @@ static void trace_naive(const omp_ctx *c, march_fn march, const ess_ray *r, floa
     march(c, r, t0, dt, ert, 0, ess_lattice_first(t1, t0, dt), acc);
 }
 
-/* 3-D DDA over the macro cells; segment ends are shared between neighbours
- * so the visible segments' samples are exactly the lattice's. */
-static void trace_grid(const omp_ctx *c, march_fn march, const ess_grid *g, const ess_ray *r, float t0,
-                       float t1, float dt, float ert, accum *acc)
+/* 3-D DDA over the macro cells between t_from and t_to; segment ends are
+ * shared between neighbours so the visible segments' samples are exactly the
+ * lattice's. Samples are further limited to [k_lo, k_hi) (the hybrid walks
+ * the cells inside one tree leaf at a time). Returns 1 once ERT fires. */
+static int walk_cells(const omp_ctx *c, march_fn march, const ess_grid *g, const ess_ray *r, float t_enter,
+                      float t_from, float t_to, int32_t k_lo, int32_t k_hi, float dt, float ert, accum *acc)
 {
     const float C = (float)g->cell;
     int32_t cell[3], step[3];
     float tnext[3];
     for (int a = 0; a < 3; a++) {
-        float p = r->o[a] + r->d[a] * t0;
+        float p = r->o[a] + r->d[a] * t_from;
         int32_t ci = (int32_t)floorf(p / C);
         int32_t top = (int32_t)g->cells[a] - 1;
         cell[a] = ci < 0 ? 0 : (ci > top ? top : ci);
@@ -145,20 +147,22 @@ static void trace_grid(const omp_ctx *c, march_fn march, const ess_grid *g, cons
         }
     }
     const uint64_t sy = g->cells[0], sz = (uint64_t)g->cells[0] * g->cells[1];
-    float ta = t0;
+    float ta = t_from;
     for (;;) {
         int ax = tnext[0] < tnext[1] ? (tnext[0] < tnext[2] ? 0 : 2) : (tnext[1] < tnext[2] ? 1 : 2);
-        float tb = tnext[ax] < t1 ? tnext[ax] : t1;
+        float tb = tnext[ax] < t_to ? tnext[ax] : t_to;
         if (tb < ta) tb = ta;
         if (g->visible[(uint64_t)cell[2] * sz + (uint64_t)cell[1] * sy + (uint64_t)cell[0]]) {
-            if (march(c, r, t0, dt, ert, ess_lattice_first(ta, t0, dt), ess_lattice_first(tb, t0, dt), acc))
-                return;
+            int32_t k0 = ess_lattice_first(ta, t_enter, dt), k1 = ess_lattice_first(tb, t_enter, dt);
+            if (k0 < k_lo) k0 = k_lo;
+            if (k1 > k_hi) k1 = k_hi;
+            if (k1 > k0 && march(c, r, t_enter, dt, ert, k0, k1, acc)) return 1;
         }
-        if (tb >= t1) return;
+        if (tb >= t_to) return 0;
         ta = tb;
         cell[ax] += step[ax];
         if (cell[ax] < 0 || cell[ax] >= (int32_t)g->cells[ax]) {
-            /* Rounding put the exit plane before t1: the rest of the ray
+            /* Rounding put the exit plane before t_to: the rest of the ray
              * still belongs to the last cell, so stay in it. */
             cell[ax] -= step[ax];
             tnext[ax] = INFINITY;
@@ -169,6 +173,12 @@ static void trace_grid(const omp_ctx *c, march_fn march, const ess_grid *g, cons
     }
 }
 
+static void trace_grid(const omp_ctx *c, march_fn march, const ess_grid *g, const ess_ray *r, float t0,
+                       float t1, float dt, float ert, accum *acc)
+{
+    walk_cells(c, march, g, r, t0, t0, t1, 0, INT32_MAX, dt, ert, acc);
+}
+
 /* Hierarchy traversal: children front to back by entry distance, a short
  * stack, leaves marched on the global lattice. Each leaf's interval is
  * widened by a hair and a cursor never lets k go backwards, so a sample on
@@ -177,8 +187,10 @@ static void trace_grid(const omp_ctx *c, march_fn march, const ess_grid *g, cons
  * in a transparent region and adds nothing. */
 #define TREE_STACK 256
 
-static void trace_tree(const omp_ctx *c, march_fn march, const ess_hierarchy *h, const ess_ray *r, float t0,
-                       float t1, float dt, float ert, accum *acc)
+/* With a grid (hybrid), a leaf is not marched whole: the cells inside it
+ * are walked and only the visible ones marched. */
+static void trace_tree(const omp_ctx *c, march_fn march, const ess_hierarchy *h, const ess_grid *g,
+                       const ess_ray *r, float t0, float t1, float dt, float ert, accum *acc)
 {
     if (h->count == 0) return;
     struct { uint32_t node; float ta; } stack[TREE_STACK];
@@ -208,7 +220,12 @@ static void trace_tree(const omp_ctx *c, march_fn march, const ess_hierarchy *h,
             if (k1 > k_end) k1 = k_end;
             if (k1 <= k0) continue;
             cursor = k1;
-            if (march(c, r, t0, dt, ert, k0, k1, acc)) return;
+            if (g) {
+                float from = ta - eps > t0 ? ta - eps : t0, to = tb + eps < t1 ? tb + eps : t1;
+                if (walk_cells(c, march, g, r, t0, from, to, k0, k1, dt, ert, acc)) return;
+            } else if (march(c, r, t0, dt, ert, k0, k1, acc)) {
+                return;
+            }
             continue;
         }
         float tc[2];
@@ -265,7 +282,9 @@ ess_status omp_render(void *ctx, const ess_camera *cam, const ess_render_params 
                     if (kind == ESS_STRUCT_GRID)
                         trace_grid(c, march, &accel->grid, &r, t0, t1, dt, ert, &acc);
                     else if (kind == ESS_STRUCT_KD || kind == ESS_STRUCT_LBVH)
-                        trace_tree(c, march, &accel->tree, &r, t0, t1, dt, ert, &acc);
+                        trace_tree(c, march, &accel->tree, NULL, &r, t0, t1, dt, ert, &acc);
+                    else if (kind == ESS_STRUCT_HYBRID)
+                        trace_tree(c, march, &accel->tree, &accel->grid, &r, t0, t1, dt, ert, &acc);
                     else
                         trace_naive(c, march, &r, t0, t1, dt, ert, &acc);
                 }

@@ -1,0 +1,772 @@
+/* k-d trees of the OpenMP builder: every variant on several volumes against
+ * a brute-force reference working from the plugin's classification mask
+ * (tight boxes by triple loops, the cost of every candidate plane from
+ * per-slab ranges gathered voxel by voxel), the layout rules, the same tree
+ * for any thread count, kd images against naive images, and the tree
+ * statistics and dumps. */
+#include "support.h"
+
+#include <unistd.h>
+
+#include "../src/run_options.h"
+#include "essbench/image.h"
+#include "essbench/tree_stats.h"
+#include "essbench/treedump.h"
+
+/* ---- the occupancy and brute-force box queries --------------------------- */
+
+typedef struct occ {
+    uint8_t *m;
+    int64_t d[3];
+    uint64_t count;
+} occ;
+
+static int occ_at(const occ *o, int64_t x, int64_t y, int64_t z) { return o->m[x + o->d[0] * (y + o->d[1] * z)]; }
+
+static uint64_t vol3(const int32_t lo[3], const int32_t hi[3])
+{
+    return (uint64_t)(hi[0] - lo[0]) * (uint64_t)(hi[1] - lo[1]) * (uint64_t)(hi[2] - lo[2]);
+}
+
+static int ref_tight(const occ *o, const int32_t lo[3], const int32_t hi[3], int32_t tl[3], int32_t th[3])
+{
+    int any = 0;
+    for (int a = 0; a < 3; a++) {
+        tl[a] = INT32_MAX;
+        th[a] = INT32_MIN;
+    }
+    for (int64_t z = lo[2]; z < hi[2]; z++)
+        for (int64_t y = lo[1]; y < hi[1]; y++)
+            for (int64_t x = lo[0]; x < hi[0]; x++) {
+                if (!occ_at(o, x, y, z)) continue;
+                any = 1;
+                const int64_t p[3] = {x, y, z};
+                for (int a = 0; a < 3; a++) {
+                    if (p[a] < tl[a]) tl[a] = (int32_t)p[a];
+                    if (p[a] + 1 > th[a]) th[a] = (int32_t)p[a] + 1;
+                }
+            }
+    return any;
+}
+
+/* Per slab of each axis, the range of the occupied voxels along the two
+ * other axes (in increasing axis order), gathered voxel by voxel. */
+typedef struct ref_slab {
+    int any;
+    int32_t mn[2], mx[2];
+} ref_slab;
+
+static void ref_slabs(const occ *o, const int32_t lo[3], const int32_t hi[3], ref_slab *sl[3])
+{
+    for (int a = 0; a < 3; a++)
+        for (int32_t k = 0; k < hi[a] - lo[a]; k++) {
+            sl[a][k].any = 0;
+            sl[a][k].mn[0] = sl[a][k].mn[1] = INT32_MAX;
+            sl[a][k].mx[0] = sl[a][k].mx[1] = INT32_MIN;
+        }
+    for (int64_t z = lo[2]; z < hi[2]; z++)
+        for (int64_t y = lo[1]; y < hi[1]; y++)
+            for (int64_t x = lo[0]; x < hi[0]; x++) {
+                if (!occ_at(o, x, y, z)) continue;
+                const int32_t p[3] = {(int32_t)x, (int32_t)y, (int32_t)z};
+                for (int a = 0; a < 3; a++) {
+                    ref_slab *s = &sl[a][p[a] - lo[a]];
+                    s->any = 1;
+                    int k = 0;
+                    for (int b = 0; b < 3; b++) {
+                        if (b == a) continue;
+                        if (p[b] < s->mn[k]) s->mn[k] = p[b];
+                        if (p[b] > s->mx[k]) s->mx[k] = p[b];
+                        k++;
+                    }
+                }
+            }
+}
+
+/* The tight box of slabs [k0, k1) of axis a: a plain loop. */
+static int ref_side(ref_slab *const sl[3], int a, const int32_t lo[3], int32_t k0, int32_t k1, int32_t bl[3], int32_t bh[3])
+{
+    int any = 0;
+    for (int32_t k = k0; k < k1; k++) {
+        const ref_slab *s = &sl[a][k];
+        if (!s->any) continue;
+        if (!any) {
+            bl[a] = lo[a] + k;
+            int j = 0;
+            for (int b = 0; b < 3; b++)
+                if (b != a) {
+                    bl[b] = s->mn[j];
+                    bh[b] = s->mx[j] + 1;
+                    j++;
+                }
+        }
+        any = 1;
+        bh[a] = lo[a] + k + 1;
+        int j = 0;
+        for (int b = 0; b < 3; b++)
+            if (b != a) {
+                if (s->mn[j] < bl[b]) bl[b] = s->mn[j];
+                if (s->mx[j] + 1 > bh[b]) bh[b] = s->mx[j] + 1;
+                j++;
+            }
+    }
+    return any;
+}
+
+/* The issue's cost function over every candidate plane (multiples of step
+ * strictly inside the box), each side recomputed from scratch. */
+static int ref_best(ref_slab *const sl[3], const int32_t lo[3], const int32_t hi[3], uint32_t step, uint64_t *cost,
+                    int *axis, int32_t *plane)
+{
+    int found = 0;
+    for (int a = 0; a < 3; a++)
+        for (int32_t p = lo[a] + 1; p < hi[a]; p++) {
+            if (p % (int32_t)step) continue;
+            int32_t l0[3], l1[3], r0[3], r1[3];
+            if (!ref_side(sl, a, lo, 0, p - lo[a], l0, l1) || !ref_side(sl, a, lo, p - lo[a], hi[a] - lo[a], r0, r1))
+                continue;
+            uint64_t c = vol3(l0, l1) + vol3(r0, r1);
+            if (!found || c < *cost) {
+                found = 1;
+                *cost = c;
+                *axis = a;
+                *plane = p;
+            }
+        }
+    return found;
+}
+
+/* ---- building through the plugin ------------------------------------------ */
+
+typedef struct variant {
+    const char *name;
+    ess_kd_halt halt;
+    uint32_t mls, step;
+} variant;
+
+static const variant variants[] = {
+    {"kd-shallow", ESS_HALT_SHALLOW, 0, 1}, {"kd-mls32", ESS_HALT_DEEP, 32, 1}, {"kd-mls128", ESS_HALT_DEEP, 128, 1},
+    {"kd deep", ESS_HALT_DEEP, 0, 1},       {"kd mls12 step3", ESS_HALT_DEEP, 12, 3},
+    {"kd shallow mls16 step5", ESS_HALT_SHALLOW, 16, 5},
+};
+
+static ess_build_params kd_params(const variant *v)
+{
+    ess_build_params bp = {.kind = ESS_STRUCT_KD, .cell = 16, .halt = v->halt, .mls = v->mls, .plane_step = v->step,
+                           .brick = 8, .bins = 4};
+    return bp;
+}
+
+static void build_tree(const ess_backend_v1 *be, void *ctx, const variant *v, ess_accel *acc)
+{
+    ess_build_params bp = kd_params(v);
+    ess_phases ph = {0};
+    ess_error err;
+    ess_status st = be->build(ctx, &bp, acc, &ph, &err);
+    if (st) fprintf(stderr, "build %s: %s\n", v->name, err.msg);
+    assert_int_equal(st, ESS_OK);
+    assert_int_equal(acc->kind, ESS_STRUCT_KD);
+    /* the three phases of the issue, in order */
+    assert_int_equal(ph.count, 3);
+    assert_string_equal(ph.p[0].name, "classify");
+    assert_string_equal(ph.p[1].name, "svt");
+    assert_string_equal(ph.p[2].name, "split");
+}
+
+static void get_occ(const ess_backend_v1 *be, void *ctx, const ess_volume *vol, occ *o)
+{
+    o->m = malloc(vol->voxels);
+    assert_non_null(o->m);
+    ess_classify_result res;
+    ess_error err;
+    assert_int_equal(be->classify(ctx, o->m, &res, NULL, &err), ESS_OK);
+    for (int a = 0; a < 3; a++) o->d[a] = (int64_t)vol->dims[a];
+    o->count = res.occupied_voxels;
+}
+
+/* ---- the properties of one tree --------------------------------------------- */
+
+static int same_box(const int32_t al[3], const int32_t ah[3], const int32_t bl[3], const int32_t bh[3])
+{
+    for (int a = 0; a < 3; a++)
+        if (al[a] != bl[a] || ah[a] != bh[a]) return 0;
+    return 1;
+}
+
+static void check_tree(const ess_hierarchy *h, const occ *o, const variant *v)
+{
+    const int32_t vlo[3] = {0, 0, 0}, vhi[3] = {(int32_t)o->d[0], (int32_t)o->d[1], (int32_t)o->d[2]};
+    int32_t rl[3], rh[3];
+    if (!ref_tight(o, vlo, vhi, rl, rh)) {
+        assert_int_equal(h->count, 0);
+        return;
+    }
+    ess_error err;
+    assert_int_equal(ess_hierarchy_check(h, vhi, &err), ESS_OK);
+    assert_true(h->count >= 1);
+    assert_true(same_box(h->nodes[0].lo, h->nodes[0].hi, rl, rh)); /* root: the tight box of everything */
+    assert_int_equal(h->nodes[0].parent, UINT32_MAX);
+    const uint64_t root_vol = vol3(rl, rh), m3 = (uint64_t)v->mls * v->mls * v->mls;
+    const int deep = v->halt == ESS_HALT_DEEP;
+    uint32_t *depth = malloc(h->count * sizeof *depth);
+    uint8_t *cover = calloc((size_t)o->d[0] * o->d[1] * o->d[2], 1);
+    ref_slab *sl[3];
+    for (int a = 0; a < 3; a++) sl[a] = malloc(sizeof(ref_slab) * (size_t)o->d[a]);
+    depth[0] = 1;
+    uint32_t leaves = 0;
+    for (uint32_t i = 0; i < h->count; i++) {
+        const ess_node *n = &h->nodes[i];
+        if (i) {
+            assert_true(n->parent < i);
+            depth[i] = depth[n->parent] + 1;
+        }
+        /* every box is tight: moving any face inward loses an occupied voxel */
+        int32_t tl[3], th[3];
+        assert_true(ref_tight(o, n->lo, n->hi, tl, th));
+        assert_true(same_box(n->lo, n->hi, tl, th));
+        const uint64_t vol = vol3(n->lo, n->hi);
+        /* what the cost function says about this node */
+        ref_slabs(o, n->lo, n->hi, sl);
+        uint64_t cost = 0;
+        int axis = -1;
+        int32_t plane = 0;
+        const int kept = ref_best(sl, n->lo, n->hi, v->step, &cost, &axis, &plane) && (vol - cost) * 1000u >= vol;
+        const int halted = depth[i] >= ESS_HIERARCHY_MAX_HEIGHT || (deep ? vol <= 512u : vol * 10u < root_vol);
+        if (n->first_child == 0) {
+            /* a leaf: by a halting rule, or by the cost function and small enough for MLS */
+            leaves++;
+            assert_true(halted || (!kept && !(m3 && vol > m3)));
+            if (deep && !halted) assert_true(!kept);
+            if (m3 && deep) assert_true(vol <= m3); /* no MLS leaf above m^3 */
+            for (int64_t z = n->lo[2]; z < n->hi[2]; z++)
+                for (int64_t y = n->lo[1]; y < n->hi[1]; y++)
+                    for (int64_t x = n->lo[0]; x < n->hi[0]; x++) {
+                        uint8_t *c = &cover[x + o->d[0] * (y + o->d[1] * z)];
+                        assert_int_equal(*c, 0); /* leaves are disjoint */
+                        *c = 1;
+                    }
+            continue;
+        }
+        assert_false(halted);
+        const ess_node *c0 = &h->nodes[n->first_child], *c1 = c0 + 1;
+        assert_int_equal(c0->parent, i);
+        assert_int_equal(c1->parent, i);
+        for (int a = 0; a < 3; a++) {
+            /* children inside their parent */
+            assert_true(c0->lo[a] >= n->lo[a] && c0->hi[a] <= n->hi[a]);
+            assert_true(c1->lo[a] >= n->lo[a] && c1->hi[a] <= n->hi[a]);
+        }
+        int32_t want_l[2][3], want_h[2][3];
+        if (!kept) {
+            /* MLS: too large a leaf, cut in the middle of the longest axis */
+            assert_true(m3 && vol > m3);
+            axis = 0;
+            for (int a = 1; a < 3; a++)
+                if (n->hi[a] - n->lo[a] > n->hi[axis] - n->lo[axis]) axis = a;
+            plane = n->lo[axis] + (n->hi[axis] - n->lo[axis]) / 2;
+        }
+        const int32_t k = plane - n->lo[axis];
+        assert_true(ref_side(sl, axis, n->lo, 0, k, want_l[0], want_h[0]));
+        assert_true(ref_side(sl, axis, n->lo, k, n->hi[axis] - n->lo[axis], want_l[1], want_h[1]));
+        assert_true(same_box(c0->lo, c0->hi, want_l[0], want_h[0]));
+        assert_true(same_box(c1->lo, c1->hi, want_l[1], want_h[1]));
+        assert_true(c0->hi[axis] <= plane && c1->lo[axis] >= plane);
+    }
+    /* every occupied region is inside a leaf */
+    for (int64_t i = 0; i < o->d[0] * o->d[1] * o->d[2]; i++)
+        if (o->m[i]) assert_int_equal(cover[i], 1);
+    /* the statistics */
+    ess_tree_stats ts;
+    assert_int_equal(ess_tree_stats_compute(h, o->count, &ts, &err), ESS_OK);
+    uint32_t height = 0;
+    uint64_t leaf_voxels = 0;
+    for (uint32_t i = 0; i < h->count; i++) {
+        if (depth[i] > height) height = depth[i];
+        if (!h->nodes[i].first_child) leaf_voxels += vol3(h->nodes[i].lo, h->nodes[i].hi);
+    }
+    assert_int_equal(ts.nodes, h->count);
+    assert_int_equal(ts.leaves, leaves);
+    assert_int_equal(ts.height, height);
+    assert_int_equal(ts.leaf_voxels, leaf_voxels);
+    assert_int_equal(ts.occupied_voxels, o->count);
+    assert_int_equal(ts.bytes, (uint64_t)h->count * sizeof(ess_node));
+    assert_true(leaf_voxels >= o->count);
+    for (int a = 0; a < 3; a++) free(sl[a]);
+    free(cover);
+    free(depth);
+}
+
+typedef struct vol_case {
+    uint64_t dims[3];
+    test_pattern pat;
+    ess_voxel_type type;
+    int tf_kind; /* 0 random with spikes, 1 visible everywhere, 2 invisible everywhere */
+} vol_case;
+
+static void open_case(const vol_case *c, uint64_t seed, void **buf, ess_volume *vol, ess_tf *tf)
+{
+    *buf = make_voxels(c->dims, c->type, c->pat, seed);
+    wrap_volume(*buf, c->dims, c->type, vol);
+    ess_error err;
+    if (c->tf_kind == 0) {
+        make_tf(vol->value_min, vol->value_max + 1.0, seed + 3, 1, tf);
+    } else {
+        float a = c->tf_kind == 1 ? 0.2f : 0.0f;
+        ess_tf_point pts[2] = {{vol->value_min - 1.0, {1, 1, 1, a}}, {vol->value_max + 1.0, {1, 1, 1, a}}};
+        assert_int_equal(ess_tf_bake(pts, 2, tf, &err), ESS_OK);
+    }
+}
+
+static const vol_case tree_cases[] = {
+    {{48, 40, 56}, PATTERN_BLOBS, ESS_VOXEL_U8, 0},  {{37, 45, 33}, PATTERN_BLOBS, ESS_VOXEL_I16, 0},
+    {{50, 50, 50}, PATTERN_SHELL, ESS_VOXEL_F32, 0}, {{54, 27, 40}, PATTERN_SPONGE, ESS_VOXEL_U8, 0},
+    {{33, 20, 41}, PATTERN_NOISE, ESS_VOXEL_U16, 0}, {{70, 9, 35}, PATTERN_BLOBS, ESS_VOXEL_U8, 1},
+    {{20, 30, 10}, PATTERN_SHELL, ESS_VOXEL_U8, 2},   {{1, 1, 1}, PATTERN_NOISE, ESS_VOXEL_U8, 1},
+};
+
+static void test_trees_against_reference(void **state)
+{
+    (void)state;
+    const ess_backend_v1 *be = load_backend("omp");
+    assert_non_null(be);
+    for (size_t c = 0; c < sizeof tree_cases / sizeof tree_cases[0]; c++) {
+        void *buf;
+        ess_volume vol;
+        ess_tf tf;
+        open_case(&tree_cases[c], 300 + 7 * c, &buf, &vol, &tf);
+        void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
+        occ o;
+        get_occ(be, ctx, &vol, &o);
+        for (size_t v = 0; v < sizeof variants / sizeof variants[0]; v++) {
+            ess_accel acc;
+            build_tree(be, ctx, &variants[v], &acc);
+            check_tree(&acc.tree, &o, &variants[v]);
+            ess_accel_free(&acc);
+        }
+        free(o.m);
+        be->destroy(ctx);
+        ess_tf_free(&tf);
+        ess_volume_close(&vol);
+        free(buf);
+    }
+}
+
+/* Boxes with empty space between them are found by every variant; a closed
+ * hollow box is the paper's local optimum (every plane cuts it into two
+ * halves whose tight boxes fill the node), which only MLS breaks up. */
+static void test_variants_differ(void **state)
+{
+    (void)state;
+    const ess_backend_v1 *be = load_backend("omp");
+    ess_error err;
+    ess_tf_point pts[3] = {{0, {0, 0, 0, 0}}, {100, {1, 1, 1, 0}}, {255, {1, 1, 1, 0.5f}}};
+    ess_tf tf;
+    assert_int_equal(ess_tf_bake(pts, 3, &tf, &err), ESS_OK);
+    for (int scene = 0; scene < 2; scene++) {
+        const uint64_t dims[3] = {96, 80, 72};
+        uint8_t *buf;
+        if (scene == 0) {
+            buf = calloc(96 * 80 * 72, 1);
+            const int boxes[][6] = {{5, 5, 5, 20, 18, 15}, {60, 50, 40, 90, 75, 70}, {10, 60, 50, 30, 70, 60},
+                                    {2, 40, 30, 94, 44, 34}};
+            for (int b = 0; b < 4; b++)
+                for (int z = boxes[b][2]; z < boxes[b][5]; z++)
+                    for (int y = boxes[b][1]; y < boxes[b][4]; y++)
+                        for (int x = boxes[b][0]; x < boxes[b][3]; x++) buf[x + 96 * (y + 80 * z)] = 200;
+        } else {
+            /* a closed hollow box, walls 3 voxels thick */
+            buf = calloc(96 * 80 * 72, 1);
+            for (int z = 6; z < 66; z++)
+                for (int y = 8; y < 72; y++)
+                    for (int x = 10; x < 86; x++) {
+                        int wall = x < 13 || x >= 83 || y < 11 || y >= 69 || z < 9 || z >= 63;
+                        buf[x + 96 * (y + 80 * z)] = wall ? 200 : 0;
+                    }
+        }
+        ess_volume vol;
+        wrap_volume(buf, dims, ESS_VOXEL_U8, &vol);
+        void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
+        occ o;
+        get_occ(be, ctx, &vol, &o);
+        for (int v = 0; v < 4; v++) {
+            ess_accel acc;
+            build_tree(be, ctx, &variants[v], &acc);
+            check_tree(&acc.tree, &o, &variants[v]);
+            ess_tree_stats ts;
+            assert_int_equal(ess_tree_stats_compute(&acc.tree, o.count, &ts, &err), ESS_OK);
+            const uint64_t root = vol3(acc.tree.nodes[0].lo, acc.tree.nodes[0].hi);
+            if (scene == 0) {
+                /* the boxes are found: far less leaf volume than the root's */
+                assert_true(ts.leaf_voxels * 2 < root);
+                assert_true(ts.leaves >= 4);
+            } else if (v == 1) {
+                /* mls32 carves the hollow box */
+                assert_true(root > 32 * 32 * 32);
+                assert_true(ts.nodes > 8);
+                assert_true(ts.leaf_voxels * 10 < root * 9);
+            } else {
+                /* shallow, mls128 (the box is below 128^3) and deep stop at the root */
+                assert_true(root < 128 * 128 * 128);
+                assert_int_equal(ts.nodes, 1);
+            }
+            ess_accel_free(&acc);
+        }
+        free(o.m);
+        be->destroy(ctx);
+        ess_volume_close(&vol);
+        free(buf);
+    }
+    ess_tf_free(&tf);
+}
+
+/* The same tree with 1 and 2 threads and across runs, on a volume large
+ * enough for the parallel paths (subtree tasks, a root pass split over
+ * tasks). */
+static void test_deterministic(void **state)
+{
+    (void)state;
+    const ess_backend_v1 *be = load_backend("omp");
+    const vol_case c = {{170, 150, 176}, PATTERN_BLOBS, ESS_VOXEL_U8, 0};
+    void *buf;
+    ess_volume vol;
+    ess_tf tf;
+    open_case(&c, 77, &buf, &vol, &tf);
+    const variant *vs[2] = {&variants[1], &variants[0]};
+    for (int v = 0; v < 2; v++) {
+        ess_hierarchy ref = {NULL, 0};
+        for (int run = 0; run < 3; run++) {
+            ess_backend_config cfg = {run == 0 ? 1 : 2, 0, ESS_FILTER_SW, 0};
+            void *ctx = NULL;
+            ess_error err;
+            assert_int_equal(be->create(&cfg, &ctx, NULL, &err), ESS_OK);
+            assert_int_equal(be->load_volume(ctx, &vol, NULL, &err), ESS_OK);
+            assert_int_equal(be->set_tf(ctx, &tf, &err), ESS_OK);
+            ess_accel acc;
+            build_tree(be, ctx, vs[v], &acc);
+            be->destroy(ctx);
+            if (run == 0) {
+                ref = acc.tree;
+                assert_true(ref.count > (v == 0 ? 100u : 2u));
+                continue;
+            }
+            assert_int_equal(acc.tree.count, ref.count);
+            assert_memory_equal(acc.tree.nodes, ref.nodes, ref.count * sizeof(ess_node));
+            ess_accel_free(&acc);
+        }
+        ess_hierarchy_free(&ref);
+    }
+    ess_tf_free(&tf);
+    ess_volume_close(&vol);
+    free(buf);
+}
+
+/* ---- images ---------------------------------------------------------------- */
+
+static void compare_images(const ess_backend_v1 *rbe, const char *label)
+{
+    const ess_backend_v1 *omp = load_backend("omp");
+    const struct { uint64_t dims[3]; test_pattern pat; ess_voxel_type type; } cases[] = {
+        {{48, 40, 56}, PATTERN_BLOBS, ESS_VOXEL_U8},
+        {{32, 32, 32}, PATTERN_BLOBS, ESS_VOXEL_U8}, /* 16x16 views put rays on integer planes */
+        {{50, 50, 50}, PATTERN_SHELL, ESS_VOXEL_F32},
+        {{54, 27, 40}, PATTERN_SPONGE, ESS_VOXEL_U8},
+        {{33, 20, 41}, PATTERN_NOISE, ESS_VOXEL_U16},
+    };
+    const struct { uint32_t frame, frames, w, h; double elev; } views[] = {
+        {0, 4, 64, 48, 0.0}, {1, 4, 64, 48, 0.0}, {1, 8, 64, 48, 0.0}, {5, 17, 64, 48, 20.0},
+        {0, 1, 64, 48, 89.0}, {3, 7, 64, 48, -89.0}, {0, 4, 16, 16, 0.0}, {2, 4, 16, 16, 0.0},
+    };
+    for (size_t c = 0; c < sizeof cases / sizeof cases[0]; c++) {
+        void *buf = make_voxels(cases[c].dims, cases[c].type, cases[c].pat, 700 + c);
+        ess_volume vol;
+        wrap_volume(buf, cases[c].dims, cases[c].type, &vol);
+        ess_tf tf;
+        make_tf(vol.value_min, vol.value_max, 710 + c, 1, &tf);
+        void *bctx = open_ctx(omp, &vol, &tf, ESS_FILTER_SW);
+        void *rctx = rbe == omp ? bctx : open_ctx(rbe, &vol, &tf, ESS_FILTER_SW);
+        for (size_t v = 0; v < 3; v++) {
+            ess_accel acc;
+            build_tree(omp, bctx, &variants[v], &acc);
+            for (size_t w = 0; w < sizeof views / sizeof views[0]; w++) {
+                const uint32_t W = views[w].w, H = views[w].h;
+                uint64_t sn, sk;
+                ess_error err;
+                assert_int_equal(rbe->use_accel(rctx, NULL, NULL, &err), ESS_OK);
+                float *naive = render_view(rbe, rctx, &vol, W, H, views[w].frame, views[w].frames, views[w].elev, 0.5f, &sn);
+                assert_int_equal(rbe->use_accel(rctx, &acc, NULL, &err), ESS_OK);
+                float *kimg = render_view(rbe, rctx, &vol, W, H, views[w].frame, views[w].frames, views[w].elev, 0.5f, &sk);
+                img_diff d = diff_images(naive, kimg, (size_t)W * H);
+                if (d.identical < 0.9999 || d.max_abs > 1.0 / 255.0)
+                    fprintf(stderr, "%s: case %zu %s view %zu: identical %.6f max %.3g\n", label, c, variants[v].name, w,
+                            d.identical, d.max_abs);
+                assert_true(d.identical >= 0.9999);
+                assert_true(d.max_abs <= 1.0 / 255.0);
+                assert_true(sk <= sn);
+                free(naive);
+                free(kimg);
+            }
+            assert_int_equal(rbe->use_accel(rctx, NULL, NULL, &(ess_error){0}), ESS_OK);
+            ess_accel_free(&acc);
+        }
+        if (rctx != bctx) rbe->destroy(rctx);
+        omp->destroy(bctx);
+        ess_tf_free(&tf);
+        ess_volume_close(&vol);
+        free(buf);
+    }
+}
+
+static void test_images_omp(void **state)
+{
+    (void)state;
+    compare_images(load_backend("omp"), "omp");
+}
+
+/* Built on the CPU, rendered by CUDA (the paper's "CPU" columns). */
+static void test_images_cuda(void **state)
+{
+    (void)state;
+    const ess_backend_v1 *cuda = load_backend("cuda");
+    if (!cuda) skip();
+    compare_images(cuda, "cuda");
+}
+
+/* A sparse volume: the tree must actually skip. */
+static void test_tree_skips(void **state)
+{
+    (void)state;
+    const ess_backend_v1 *be = load_backend("omp");
+    const uint64_t dims[3] = {64, 64, 64};
+    uint8_t *buf = calloc(64 * 64 * 64, 1);
+    for (int z = 10; z < 20; z++)
+        for (int y = 40; y < 50; y++)
+            for (int x = 28; x < 36; x++) buf[x + 64 * (y + 64 * z)] = 200;
+    ess_volume vol;
+    wrap_volume(buf, dims, ESS_VOXEL_U8, &vol);
+    ess_tf_point pts[3] = {{0, {0, 0, 0, 0}}, {100, {1, 1, 1, 0}}, {255, {1, 1, 1, 0.5f}}};
+    ess_tf tf;
+    ess_error err;
+    assert_int_equal(ess_tf_bake(pts, 3, &tf, &err), ESS_OK);
+    void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
+    ess_accel acc;
+    build_tree(be, ctx, &variants[1], &acc);
+    /* one cube plus its one-voxel halo: a root leaf of exactly that box */
+    assert_int_equal(acc.tree.count, 1);
+    const int32_t lo[3] = {27, 39, 9}, hi[3] = {37, 51, 21};
+    assert_true(same_box(acc.tree.nodes[0].lo, acc.tree.nodes[0].hi, lo, hi));
+    uint64_t sn, sk;
+    assert_int_equal(be->use_accel(ctx, NULL, NULL, &err), ESS_OK);
+    float *a = render_view(be, ctx, &vol, 32, 32, 1, 8, 10.0, 0.5f, &sn);
+    assert_int_equal(be->use_accel(ctx, &acc, NULL, &err), ESS_OK);
+    float *b = render_view(be, ctx, &vol, 32, 32, 1, 8, 10.0, 0.5f, &sk);
+    assert_true(sk * 10 < sn);
+    img_diff d = diff_images(a, b, 32 * 32);
+    assert_true(d.identical == 1.0);
+    free(a);
+    free(b);
+    ess_accel_free(&acc);
+    be->destroy(ctx);
+    ess_tf_free(&tf);
+    ess_volume_close(&vol);
+    free(buf);
+}
+
+/* ---- dumps and options -------------------------------------------------------- */
+
+static char *tmp_path(const char *ext)
+{
+    static char path[256];
+    snprintf(path, sizeof path, "/tmp/essbench-test-kd-%ld%s", (long)getpid(), ext);
+    return path;
+}
+
+static void test_dumps(void **state)
+{
+    (void)state;
+    const ess_backend_v1 *be = load_backend("omp");
+    void *buf;
+    ess_volume vol;
+    ess_tf tf;
+    open_case(&tree_cases[0], 300, &buf, &vol, &tf);
+    void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
+    ess_accel acc;
+    build_tree(be, ctx, &variants[1], &acc);
+    const ess_hierarchy *h = &acc.tree;
+    assert_true(h->count > 3);
+    ess_error err;
+    /* CSV: the header, one row per node, parents first, the root's parent -1 */
+    const char *csv = tmp_path(".csv");
+    assert_int_equal(ess_tree_dump(csv, h, vol.spacing, NULL, NULL, &err), ESS_OK);
+    FILE *f = fopen(csv, "r");
+    assert_non_null(f);
+    char line[512];
+    assert_non_null(fgets(line, sizeof line, f));
+    assert_string_equal(line, "id,parent,depth,leaf,x0,y0,z0,x1,y1,z1\n");
+    uint32_t rows = 0, *depth = malloc(h->count * sizeof *depth);
+    while (fgets(line, sizeof line, f)) {
+        long long id, parent;
+        unsigned d;
+        int leaf, b[6];
+        assert_int_equal(sscanf(line, "%lld,%lld,%u,%d,%d,%d,%d,%d,%d,%d", &id, &parent, &d, &leaf, &b[0], &b[1], &b[2],
+                                &b[3], &b[4], &b[5]),
+                         10);
+        assert_int_equal(id, rows);
+        const ess_node *n = &h->nodes[rows];
+        assert_int_equal(parent, rows == 0 ? -1 : (long long)n->parent);
+        assert_true(parent < id);
+        depth[rows] = rows == 0 ? 0 : depth[parent] + 1;
+        assert_int_equal(d, depth[rows]);
+        assert_int_equal(leaf, n->first_child == 0);
+        for (int a = 0; a < 3; a++) {
+            assert_int_equal(b[a], n->lo[a]);
+            assert_int_equal(b[3 + a], n->hi[a]);
+        }
+        rows++;
+    }
+    fclose(f);
+    free(depth);
+    assert_int_equal(rows, h->count);
+    unlink(csv);
+    /* OBJ: 8 vertices and 12 segments per leaf, world = voxel * spacing/min */
+    const double spacing[3] = {0.5, 1.0, 0.25};
+    const char *obj = tmp_path(".obj");
+    assert_int_equal(ess_tree_dump(obj, h, spacing, NULL, NULL, &err), ESS_OK);
+    f = fopen(obj, "r");
+    assert_non_null(f);
+    uint32_t nv = 0, nl = 0, leaves = 0, first_leaf = UINT32_MAX;
+    for (uint32_t i = 0; i < h->count; i++)
+        if (!h->nodes[i].first_child) {
+            leaves++;
+            if (first_leaf == UINT32_MAX) first_leaf = i;
+        }
+    double vmin[3] = {1e30, 1e30, 1e30}, vmax[3] = {-1e30, -1e30, -1e30};
+    while (fgets(line, sizeof line, f)) {
+        if (line[0] == 'v') {
+            double p[3];
+            assert_int_equal(sscanf(line, "v %lf %lf %lf", &p[0], &p[1], &p[2]), 3);
+            if (nv < 8)
+                for (int a = 0; a < 3; a++) {
+                    vmin[a] = fmin(vmin[a], p[a]);
+                    vmax[a] = fmax(vmax[a], p[a]);
+                }
+            nv++;
+        } else if (line[0] == 'l') {
+            unsigned long long a, b;
+            assert_int_equal(sscanf(line, "l %llu %llu", &a, &b), 2);
+            assert_true(a >= 1 && a <= nv && b >= 1 && b <= nv && a != b);
+            nl++;
+        }
+    }
+    fclose(f);
+    assert_int_equal(nv, 8 * leaves);
+    assert_int_equal(nl, 12 * leaves);
+    const double scale[3] = {2.0, 4.0, 1.0}; /* spacing / 0.25 */
+    for (int a = 0; a < 3; a++) {
+        assert_float_equal(vmin[a], h->nodes[first_leaf].lo[a] * scale[a], 1e-9);
+        assert_float_equal(vmax[a], h->nodes[first_leaf].hi[a] * scale[a], 1e-9);
+    }
+    unlink(obj);
+    ess_accel_free(&acc);
+    be->destroy(ctx);
+    ess_tf_free(&tf);
+    ess_volume_close(&vol);
+    free(buf);
+}
+
+/* The leaf edges land where the camera sees the box's corners. */
+static void test_draw_leaves(void **state)
+{
+    (void)state;
+    const uint64_t dims[3] = {32, 32, 32};
+    const double sp[3] = {1, 1, 1};
+    ess_camera cam;
+    ess_camera_orbit(&cam, dims, sp, 64, 64, 0, 4, 0.0); /* looking down -z, 2 pixels per voxel */
+    ess_node leaf = {{8, 8, 8}, {24, 24, 24}, 0, UINT32_MAX};
+    ess_hierarchy h = {&leaf, 1};
+    ess_image img;
+    ess_error err;
+    assert_int_equal(ess_image_alloc(&img, 64, 64, &err), ESS_OK);
+    ess_tree_draw_leaves(&img, &cam, &h);
+    /* x = 8 is pixel column 15.5 -> 16, y = 8 is row 47.5 -> 48, y = 24 row 16 */
+    uint32_t lit = 0;
+    for (uint32_t p = 0; p < 64 * 64; p++) lit += img.rgba[4 * p + 3] > 0.0f;
+    for (uint32_t y = 16; y <= 48; y++) {
+        assert_true(img.rgba[4 * (y * 64 + 16) + 3] == 1.0f);
+        assert_true(img.rgba[4 * (y * 64 + 48) + 3] == 1.0f);
+    }
+    assert_true(img.rgba[4 * (32 * 64 + 32) + 3] == 0.0f); /* the inside stays clear */
+    assert_true(lit >= 4 * 32 && lit <= 4 * 34);
+    if (ess_image_have_png()) {
+        const char *png = tmp_path(".png");
+        assert_int_equal(ess_tree_dump(png, &h, sp, &img, &cam, &err), ESS_OK);
+        ess_image back;
+        assert_int_equal(ess_image_read(png, &back, &err), ESS_OK);
+        assert_int_equal(back.width, 64);
+        assert_true(back.rgba[4 * (30 * 64 + 16) + 1] == 1.0f);
+        ess_image_free(&back);
+        unlink(png);
+    }
+    ess_image_free(&img);
+}
+
+static int parse(ess_run_options *o, int argc, const char **argv)
+{
+    return ess_run_options_parse(argc, (char **)argv, o);
+}
+
+static void test_options(void **state)
+{
+    (void)state;
+    ess_run_options o;
+    const char *a1[] = {"run", "--volume", "v.raw", "--tf", "t.tf", "--structure", "kd-mls32", NULL};
+    assert_int_equal(parse(&o, 7, a1), ESS_OK);
+    assert_int_equal(o.params.kind, ESS_STRUCT_KD);
+    assert_int_equal(o.params.halt, ESS_HALT_DEEP);
+    assert_int_equal(o.params.mls, 32);
+    assert_int_equal(o.params.plane_step, 1);
+    const char *a2[] = {"run", "--volume", "v.raw", "--tf", "t.tf", "--mls", "7", "--structure", "kd",
+                        "--halt", "shallow", "--plane-step", "4", "--dump-tree", "x.obj", NULL};
+    assert_int_equal(parse(&o, 15, a2), ESS_OK);
+    assert_int_equal(o.params.halt, ESS_HALT_SHALLOW);
+    assert_int_equal(o.params.mls, 7);
+    assert_int_equal(o.params.plane_step, 4);
+    assert_string_equal(o.dump_tree_path, "x.obj");
+    const char *a3[] = {"run", "--volume", "v.raw", "--tf", "t.tf", "--structure", "kd-shallow", NULL};
+    assert_int_equal(parse(&o, 7, a3), ESS_OK);
+    assert_int_equal(o.params.halt, ESS_HALT_SHALLOW);
+    assert_int_equal(o.params.mls, 0);
+    const char *a4[] = {"run", "--volume", "v.raw", "--tf", "t.tf", "--structure", "kd-mls128", NULL};
+    assert_int_equal(parse(&o, 7, a4), ESS_OK);
+    assert_int_equal(o.params.mls, 128);
+    /* refused: k-d options on a grid, bad values, a dump of no tree, a bad extension */
+    const char *bad[][9] = {
+        {"run", "--volume", "v.raw", "--tf", "t.tf", "--structure", "grid", "--mls", "4"},
+        {"run", "--volume", "v.raw", "--tf", "t.tf", "--structure", "kd", "--halt", "medium"},
+        {"run", "--volume", "v.raw", "--tf", "t.tf", "--structure", "kd", "--plane-step", "0"},
+        {"run", "--volume", "v.raw", "--tf", "t.tf", "--structure", "kd", "--mls", "4096"},
+        {"run", "--volume", "v.raw", "--tf", "t.tf", "--structure", "naive", "--dump-tree", "t.csv"},
+        {"run", "--volume", "v.raw", "--tf", "t.tf", "--structure", "kd", "--dump-tree", "t.txt"},
+    };
+    for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
+        const char *argv[10];
+        memcpy(argv, bad[i], sizeof bad[i]);
+        argv[9] = NULL;
+        assert_int_equal(parse(&o, 9, argv), ESS_E_USAGE);
+    }
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_trees_against_reference),
+        cmocka_unit_test(test_variants_differ),
+        cmocka_unit_test(test_deterministic),
+        cmocka_unit_test(test_tree_skips),
+        cmocka_unit_test(test_images_omp),
+        cmocka_unit_test(test_images_cuda),
+        cmocka_unit_test(test_dumps),
+        cmocka_unit_test(test_draw_leaves),
+        cmocka_unit_test(test_options),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}

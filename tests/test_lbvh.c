@@ -1,0 +1,599 @@
+/* The LBVH of the OpenMP builder against brute-force references: the leaves
+ * are exactly the non-empty bricks of a triple-loop classification (each
+ * voxel's clamped 3x3x3 neighbourhood, an independent visibility test), the
+ * leaf order is the Morton order of bits interleaved one by one, and every
+ * split is the one of a recursive reference build that cuts a sorted run of
+ * codes at their highest differing bit. Also: inner boxes are the unions of
+ * their children, 2L-1 nodes, the empty and one-brick trees, the same tree
+ * for any thread count, the radix sort against qsort, and lbvh images
+ * against naive images on OpenMP and (when present) CUDA. */
+#include "support.h"
+
+#include "essbench/classify.h"
+
+/* The sort is private to the plugin; its source is compiled in here. */
+#include "../src/backend_omp/radix_sort.c"
+
+/* ---- brute-force classification (as tests/test_classify.c) -------------- */
+
+static int ref_visible(const ess_tf *tf, float mn, float mx)
+{
+    ess_tf_lut lut = ess_tf_lut_of(tf);
+    double pa = ess_tf_pos(&lut, mn), pb = ess_tf_pos(&lut, mx);
+    const float *e = tf->rgba;
+    const double ends[2] = {pa, pb};
+    for (int k = 0; k < 2; k++) {
+        double p = ends[k];
+        uint32_t i = (uint32_t)p;
+        if (i > tf->entries - 2) i = tf->entries - 2;
+        double f = p - i;
+        if ((1.0 - f) * e[4 * i + 3] + f * e[4 * i + 7] > 0.0) return 1;
+    }
+    /* the entries strictly inside (pa, pb) */
+    for (uint32_t i = (uint32_t)pa + 1; (double)i < pb; i++)
+        if (e[4 * i + 3] > 0.0f) return 1;
+    return 0;
+}
+
+static uint8_t *ref_mask(const ess_volume *vol, const ess_tf *tf)
+{
+    const int64_t X = (int64_t)vol->dims[0], Y = (int64_t)vol->dims[1], Z = (int64_t)vol->dims[2];
+    uint8_t *m = calloc(vol->voxels, 1);
+    assert_non_null(m);
+    for (int64_t z = 0; z < Z; z++)
+        for (int64_t y = 0; y < Y; y++)
+            for (int64_t x = 0; x < X; x++) {
+                float mn = NAN, mx = NAN;
+                for (int64_t dz = -1; dz <= 1; dz++)
+                    for (int64_t dy = -1; dy <= 1; dy++)
+                        for (int64_t dx = -1; dx <= 1; dx++) {
+                            int64_t xx = x + dx < 0 ? 0 : (x + dx >= X ? X - 1 : x + dx);
+                            int64_t yy = y + dy < 0 ? 0 : (y + dy >= Y ? Y - 1 : y + dy);
+                            int64_t zz = z + dz < 0 ? 0 : (z + dz >= Z ? Z - 1 : z + dz);
+                            float v = ess_volume_voxel_f(vol, (uint64_t)(xx + X * (yy + Y * zz)));
+                            if (v != v) continue;
+                            mn = mn != mn || v < mn ? v : mn;
+                            mx = mx != mx || v > mx ? v : mx;
+                        }
+                m[x + X * (y + Y * z)] = (uint8_t)(mn == mn && ref_visible(tf, mn, mx));
+            }
+    return m;
+}
+
+/* The non-empty bricks of edge B, by a loop over each brick's voxels. */
+typedef struct ref_bricks {
+    int64_t nb[3];
+    uint8_t *flag;
+    uint64_t count;
+} ref_bricks;
+
+static ref_bricks ref_bricks_of(const ess_volume *vol, const uint8_t *m, int64_t B)
+{
+    const int64_t d[3] = {(int64_t)vol->dims[0], (int64_t)vol->dims[1], (int64_t)vol->dims[2]};
+    ref_bricks r;
+    for (int a = 0; a < 3; a++) r.nb[a] = (d[a] + B - 1) / B;
+    r.flag = calloc((size_t)(r.nb[0] * r.nb[1] * r.nb[2]), 1);
+    assert_non_null(r.flag);
+    r.count = 0;
+    for (int64_t bz = 0; bz < r.nb[2]; bz++)
+        for (int64_t by = 0; by < r.nb[1]; by++)
+            for (int64_t bx = 0; bx < r.nb[0]; bx++) {
+                int any = 0;
+                for (int64_t z = bz * B; z < (bz + 1) * B && z < d[2]; z++)
+                    for (int64_t y = by * B; y < (by + 1) * B && y < d[1]; y++)
+                        for (int64_t x = bx * B; x < (bx + 1) * B && x < d[0]; x++) any |= m[x + d[0] * (y + d[1] * z)];
+                r.flag[bx + r.nb[0] * (by + r.nb[1] * bz)] = (uint8_t)any;
+                r.count += (uint64_t)any;
+            }
+    return r;
+}
+
+/* ---- Morton codes and the reference hierarchy ---------------------------- */
+
+/* x in bit 0, y in bit 1, z in bit 2 of each triple, bit by bit. */
+static uint64_t ref_morton(uint64_t x, uint64_t y, uint64_t z)
+{
+    uint64_t c = 0;
+    for (int b = 0; b < 21; b++) {
+        c |= ((x >> b) & 1u) << (3 * b);
+        c |= ((y >> b) & 1u) << (3 * b + 1);
+        c |= ((z >> b) & 1u) << (3 * b + 2);
+    }
+    return c;
+}
+
+static int cmp_u64(const void *a, const void *b)
+{
+    uint64_t x = *(const uint64_t *)a, y = *(const uint64_t *)b;
+    return x < y ? -1 : x > y;
+}
+
+/* The sorted Morton codes of the reference's non-empty bricks. */
+static uint64_t *ref_codes(const ref_bricks *r)
+{
+    uint64_t *k = malloc(sizeof(uint64_t) * (r->count + 1));
+    assert_non_null(k);
+    uint64_t n = 0;
+    for (int64_t bz = 0; bz < r->nb[2]; bz++)
+        for (int64_t by = 0; by < r->nb[1]; by++)
+            for (int64_t bx = 0; bx < r->nb[0]; bx++)
+                if (r->flag[bx + r->nb[0] * (by + r->nb[1] * bz)]) k[n++] = ref_morton((uint64_t)bx, (uint64_t)by, (uint64_t)bz);
+    assert_int_equal(n, r->count);
+    qsort(k, n, sizeof *k, cmp_u64);
+    return k;
+}
+
+static uint64_t leaf_code(const ess_node *n, int32_t B)
+{
+    return ref_morton((uint64_t)(n->lo[0] / B), (uint64_t)(n->lo[1] / B), (uint64_t)(n->lo[2] / B));
+}
+
+/* The reference build, compared node by node: codes[lo..hi] is one node; a
+ * single code is a leaf; otherwise the left child takes the codes with a 0
+ * at the highest bit where codes[lo] and codes[hi] differ. Returns the
+ * height below node. */
+static int check_split(const ess_hierarchy *h, uint32_t node, const uint64_t *codes, uint64_t lo, uint64_t hi, int32_t B)
+{
+    const ess_node *n = &h->nodes[node];
+    if (lo == hi) {
+        assert_int_equal(n->first_child, 0);
+        assert_int_equal(leaf_code(n, B), codes[lo]);
+        return 1;
+    }
+    assert_int_not_equal(n->first_child, 0);
+    int bit = 63;
+    while (!(((codes[lo] ^ codes[hi]) >> bit) & 1u)) bit--;
+    uint64_t m = lo + 1;
+    while (!((codes[m] >> bit) & 1u)) m++;
+    int a = check_split(h, n->first_child, codes, lo, m - 1, B);
+    int b = check_split(h, n->first_child + 1, codes, m, hi, B);
+    return 1 + (a > b ? a : b);
+}
+
+/* ---- building ----------------------------------------------------------- */
+
+static void build_lbvh(const ess_backend_v1 *be, void *ctx, uint32_t brick, const ess_volume *vol, ess_accel *acc)
+{
+    ess_build_params p = {.kind = ESS_STRUCT_LBVH, .cell = 16, .halt = ESS_HALT_DEEP, .plane_step = 1, .brick = brick, .bins = 4};
+    ess_phases ph;
+    memset(&ph, 0, sizeof ph);
+    ess_error err;
+    ess_status st = be->build(ctx, &p, acc, &ph, &err);
+    if (st) fprintf(stderr, "%s build: %s\n", be->name, err.msg);
+    assert_int_equal(st, ESS_OK);
+    assert_int_equal(acc->kind, ESS_STRUCT_LBVH);
+    const int32_t dims[3] = {(int32_t)vol->dims[0], (int32_t)vol->dims[1], (int32_t)vol->dims[2]};
+    st = ess_hierarchy_check(&acc->tree, dims, &err);
+    if (st) fprintf(stderr, "%s\n", err.msg);
+    assert_int_equal(st, ESS_OK);
+}
+
+static void *open_threads(const ess_backend_v1 *be, const ess_volume *vol, const ess_tf *tf, int threads)
+{
+    ess_backend_config cfg = {threads, 0, ESS_FILTER_SW, 1};
+    void *ctx = NULL;
+    ess_error err;
+    assert_int_equal(be->create(&cfg, &ctx, NULL, &err), ESS_OK);
+    assert_int_equal(be->load_volume(ctx, vol, NULL, &err), ESS_OK);
+    assert_int_equal(be->set_tf(ctx, tf, &err), ESS_OK);
+    return ctx;
+}
+
+/* Every property of the tree against the reference bricks. */
+static void check_tree(const ess_hierarchy *h, const ess_volume *vol, int32_t B, const ref_bricks *r)
+{
+    const int64_t d[3] = {(int64_t)vol->dims[0], (int64_t)vol->dims[1], (int64_t)vol->dims[2]};
+    if (r->count == 0) {
+        assert_int_equal(h->count, 0);
+        return;
+    }
+    assert_int_equal(h->count, 2 * r->count - 1);
+    assert_int_equal(h->nodes[0].parent, UINT32_MAX);
+    uint8_t *seen = calloc((size_t)(r->nb[0] * r->nb[1] * r->nb[2]), 1);
+    uint64_t leaves = 0;
+    for (uint32_t i = 0; i < h->count; i++) {
+        const ess_node *n = &h->nodes[i];
+        if (n->first_child) {
+            const ess_node *a = &h->nodes[n->first_child], *b = &h->nodes[n->first_child + 1];
+            assert_int_equal(a->parent, i);
+            assert_int_equal(b->parent, i);
+            for (int k = 0; k < 3; k++) {
+                assert_int_equal(n->lo[k], a->lo[k] < b->lo[k] ? a->lo[k] : b->lo[k]);
+                assert_int_equal(n->hi[k], a->hi[k] > b->hi[k] ? a->hi[k] : b->hi[k]);
+            }
+            continue;
+        }
+        /* a leaf: one whole non-empty brick, clipped to the volume, once */
+        leaves++;
+        int64_t bi[3];
+        for (int k = 0; k < 3; k++) {
+            assert_int_equal(n->lo[k] % B, 0);
+            bi[k] = n->lo[k] / B;
+            int64_t want = (bi[k] + 1) * B < d[k] ? (bi[k] + 1) * B : d[k];
+            assert_int_equal(n->hi[k], want);
+        }
+        const int64_t idx = bi[0] + r->nb[0] * (bi[1] + r->nb[1] * bi[2]);
+        assert_true(r->flag[idx]);
+        assert_false(seen[idx]);
+        seen[idx] = 1;
+    }
+    assert_int_equal(leaves, r->count);
+    free(seen);
+    /* Morton order and the Karras splits */
+    uint64_t *codes = ref_codes(r);
+    int height = check_split(h, 0, codes, 0, r->count - 1, B);
+    assert_true(height <= 65);
+    free(codes);
+}
+
+static void check_case(const uint64_t dims[3], ess_voxel_type type, test_pattern pat, uint64_t seed, int nan_holes,
+                       const uint32_t *bricks, int nbricks)
+{
+    const ess_backend_v1 *be = load_backend("omp");
+    assert_non_null(be);
+    void *buf = make_voxels(dims, type, pat, seed);
+    const uint64_t n = dims[0] * dims[1] * dims[2];
+    if (nan_holes && type == ESS_VOXEL_F32)
+        for (uint64_t i = 0; i < n; i += 7) ((float *)buf)[i] = (i % 21 == 0) ? INFINITY : NAN;
+    ess_volume vol;
+    wrap_volume(buf, dims, type, &vol);
+    ess_tf tf;
+    double lo = vol.value_min, hi = vol.value_max > vol.value_min ? vol.value_max : vol.value_min + 1;
+    make_tf(lo, hi, seed * 17 + 3, 1, &tf);
+    void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
+    uint8_t *mask = ref_mask(&vol, &tf);
+    for (int b = 0; b < nbricks; b++) {
+        ref_bricks r = ref_bricks_of(&vol, mask, bricks[b]);
+        ess_accel acc;
+        build_lbvh(be, ctx, bricks[b], &vol, &acc);
+        check_tree(&acc.tree, &vol, (int32_t)bricks[b], &r);
+        ess_accel_free(&acc);
+        free(r.flag);
+    }
+    free(mask);
+    be->destroy(ctx);
+    ess_tf_free(&tf);
+    ess_volume_close(&vol);
+    free(buf);
+}
+
+/* ---- tests --------------------------------------------------------------- */
+
+static void test_radix_sort(void **state)
+{
+    (void)state;
+    const size_t sizes[] = {0, 1, 2, 3, 1000, 4097, 70001};
+    const unsigned bits[] = {1, 8, 9, 30, 63, 64};
+    const int threads[] = {1, 2, 3, 5};
+    uint64_t seed = 42;
+    for (size_t s = 0; s < sizeof sizes / sizeof sizes[0]; s++)
+        for (size_t b = 0; b < sizeof bits / sizeof bits[0]; b++)
+            for (int shape = 0; shape < 3; shape++) {
+                const size_t n = sizes[s];
+                uint64_t *k = malloc(sizeof(uint64_t) * (n + 1)), *ref = malloc(sizeof(uint64_t) * (n + 1)),
+                         *tmp = malloc(sizeof(uint64_t) * (n + 1)), *in = malloc(sizeof(uint64_t) * (n + 1));
+                const uint64_t mask = bits[b] == 64 ? ~0ull : (1ull << bits[b]) - 1;
+                for (size_t i = 0; i < n; i++) {
+                    uint64_t v = rng_next(&seed);
+                    if (shape == 1) v = (v & 0xffu) | (mask & ~0xffffull); /* a constant middle digit */
+                    if (shape == 2) v = 0x5a5a5a5a5a5a5a5aull;              /* all equal */
+                    in[i] = v & mask;
+                }
+                memcpy(ref, in, sizeof(uint64_t) * n);
+                qsort(ref, n, sizeof *ref, cmp_u64);
+                for (size_t t = 0; t < sizeof threads / sizeof threads[0]; t++) {
+                    memcpy(k, in, sizeof(uint64_t) * n);
+                    assert_int_equal(omp_radix_sort_u64(k, tmp, n, bits[b], threads[t]), 0);
+                    if (n) assert_memory_equal(k, ref, sizeof(uint64_t) * n);
+                }
+                free(k);
+                free(ref);
+                free(tmp);
+                free(in);
+            }
+}
+
+static void test_leaves_and_splits(void **state)
+{
+    (void)state;
+    const uint32_t b1[] = {8, 4, 5, 16, 1};
+    const uint64_t d1[3] = {40, 33, 27};
+    check_case(d1, ESS_VOXEL_U8, PATTERN_BLOBS, 11, 0, b1, 5);
+    const uint32_t b2[] = {8, 3, 2};
+    const uint64_t d2[3] = {7, 13, 5};
+    check_case(d2, ESS_VOXEL_U8, PATTERN_NOISE, 12, 0, b2, 3);
+    const uint64_t d3[3] = {21, 19, 30};
+    check_case(d3, ESS_VOXEL_F32, PATTERN_NOISE, 13, 1, b2, 3);
+    const uint32_t b4[] = {8, 33, 40, 256};
+    const uint64_t d4[3] = {70, 41, 50};
+    check_case(d4, ESS_VOXEL_U16, PATTERN_SHELL, 14, 0, b4, 4);
+    const uint32_t b5[] = {6, 2};
+    const uint64_t d5[3] = {54, 27, 40};
+    check_case(d5, ESS_VOXEL_I16, PATTERN_SPONGE, 15, 0, b5, 2);
+    const uint64_t d6[3] = {20, 30, 16};
+    check_case(d6, ESS_VOXEL_F64, PATTERN_BLOBS, 16, 0, b2, 2);
+}
+
+/* More than 1024 bricks along x: the 63-bit codes. */
+static void test_wide_codes(void **state)
+{
+    (void)state;
+    const uint32_t b[] = {2, 1};
+    const uint64_t d[3] = {2100, 3, 2};
+    check_case(d, ESS_VOXEL_U8, PATTERN_NOISE, 21, 0, b, 2);
+    const uint64_t d2[3] = {3, 2050, 2};
+    check_case(d2, ESS_VOXEL_U8, PATTERN_NOISE, 22, 0, b + 1, 1);
+}
+
+static void test_empty_volume(void **state)
+{
+    (void)state;
+    const ess_backend_v1 *be = load_backend("omp");
+    const uint64_t d[3] = {30, 20, 25};
+    void *buf = make_voxels(d, ESS_VOXEL_U8, PATTERN_BLOBS, 31);
+    ess_volume vol;
+    wrap_volume(buf, d, ESS_VOXEL_U8, &vol);
+    ess_tf_point pts[2] = {{0, {1, 1, 1, 0}}, {255, {1, 1, 1, 0}}};
+    ess_tf tf;
+    ess_error err;
+    assert_int_equal(ess_tf_bake(pts, 2, &tf, &err), ESS_OK);
+    void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
+    ess_accel acc;
+    build_lbvh(be, ctx, 8, &vol, &acc);
+    assert_int_equal(acc.tree.count, 0);
+    assert_int_equal(be->use_accel(ctx, &acc, NULL, &err), ESS_OK);
+    uint64_t samples;
+    float *img = render_view(be, ctx, &vol, 24, 16, 1, 4, 10.0, 0.5f, &samples);
+    for (size_t i = 0; i < 24 * 16 * 4; i++) assert_true(img[i] == 0.0f);
+    assert_int_equal(samples, 0);
+    free(img);
+    assert_int_equal(be->use_accel(ctx, NULL, NULL, &err), ESS_OK);
+    ess_accel_free(&acc);
+    be->destroy(ctx);
+    ess_tf_free(&tf);
+    ess_volume_close(&vol);
+    free(buf);
+}
+
+static void test_single_brick(void **state)
+{
+    (void)state;
+    const ess_backend_v1 *be = load_backend("omp");
+    ess_tf_point pts[4] = {{0, {0, 0, 0, 0}}, {100, {1, 1, 1, 0}}, {150, {1, 0.5f, 0.2f, 0.5f}}, {255, {1, 1, 1, 0.5f}}};
+    ess_tf tf;
+    ess_error err;
+    assert_int_equal(ess_tf_bake(pts, 4, &tf, &err), ESS_OK);
+    /* one bright voxel in the middle of brick (1,1,1): its neighbours' regions
+     * are occupied too, all inside that brick */
+    const uint64_t d[3] = {32, 32, 32};
+    uint8_t *buf = calloc(32 * 32 * 32, 1);
+    buf[12 + 32 * (12 + 32 * 12)] = 200;
+    ess_volume vol;
+    wrap_volume(buf, d, ESS_VOXEL_U8, &vol);
+    void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
+    ess_accel acc;
+    build_lbvh(be, ctx, 8, &vol, &acc);
+    assert_int_equal(acc.tree.count, 1);
+    const ess_node *n = &acc.tree.nodes[0];
+    for (int a = 0; a < 3; a++) {
+        assert_int_equal(n->lo[a], 8);
+        assert_int_equal(n->hi[a], 16);
+    }
+    assert_int_equal(n->first_child, 0);
+    assert_int_equal(n->parent, UINT32_MAX);
+    ess_accel_free(&acc);
+    /* a brick larger than the volume: one leaf, the volume box */
+    build_lbvh(be, ctx, 64, &vol, &acc);
+    assert_int_equal(acc.tree.count, 1);
+    for (int a = 0; a < 3; a++) {
+        assert_int_equal(acc.tree.nodes[0].lo[a], 0);
+        assert_int_equal(acc.tree.nodes[0].hi[a], 32);
+    }
+    ess_accel_free(&acc);
+    /* at a brick corner the halo reaches 8 bricks: 15 nodes */
+    buf[12 + 32 * (12 + 32 * 12)] = 0;
+    buf[16 + 32 * (16 + 32 * 16)] = 200;
+    build_lbvh(be, ctx, 8, &vol, &acc);
+    assert_int_equal(acc.tree.count, 15);
+    ess_accel_free(&acc);
+    be->destroy(ctx);
+    ess_tf_free(&tf);
+    ess_volume_close(&vol);
+    free(buf);
+}
+
+/* Thousands of leaves (every parallel step runs on several threads): the
+ * same node array for 1, 2 and 3 threads. */
+static void test_threads_same_tree(void **state)
+{
+    (void)state;
+    const ess_backend_v1 *be = load_backend("omp");
+    const uint64_t d[3] = {64, 60, 56};
+    void *buf = make_voxels(d, ESS_VOXEL_U8, PATTERN_NOISE, 41);
+    ess_volume vol;
+    wrap_volume(buf, d, ESS_VOXEL_U8, &vol);
+    ess_tf tf;
+    make_tf(vol.value_min, vol.value_max, 42, 1, &tf);
+    const uint32_t bricks[] = {2, 1, 8};
+    for (size_t b = 0; b < sizeof bricks / sizeof bricks[0]; b++) {
+        ess_hierarchy ref = {NULL, 0};
+        for (int threads = 1; threads <= 3; threads++) {
+            void *ctx = open_threads(be, &vol, &tf, threads);
+            ess_accel acc;
+            build_lbvh(be, ctx, bricks[b], &vol, &acc);
+            be->destroy(ctx);
+            if (threads == 1) {
+                ref = acc.tree;
+                assert_true(ref.count > (bricks[b] == 8 ? 100u : 8192u));
+                continue;
+            }
+            assert_int_equal(acc.tree.count, ref.count);
+            assert_memory_equal(acc.tree.nodes, ref.nodes, ref.count * sizeof(ess_node));
+            ess_accel_free(&acc);
+        }
+        ess_hierarchy_free(&ref);
+    }
+    ess_tf_free(&tf);
+    ess_volume_close(&vol);
+    free(buf);
+}
+
+/* ---- images ---------------------------------------------------------------- */
+
+/* Leaves as sorted boxes, to compare trees laid out differently. */
+static int cmp_box(const void *a, const void *b)
+{
+    return memcmp(a, b, 6 * sizeof(int32_t));
+}
+static int32_t *leaf_boxes(const ess_hierarchy *h, uint32_t *count)
+{
+    int32_t *boxes = malloc(sizeof(int32_t) * 6 * (h->count + 1));
+    uint32_t n = 0;
+    for (uint32_t i = 0; i < h->count; i++) {
+        if (h->nodes[i].first_child) continue;
+        memcpy(boxes + 6 * n, h->nodes[i].lo, 3 * sizeof(int32_t));
+        memcpy(boxes + 6 * n + 3, h->nodes[i].hi, 3 * sizeof(int32_t));
+        n++;
+    }
+    qsort(boxes, n, 6 * sizeof(int32_t), cmp_box);
+    *count = n;
+    return boxes;
+}
+
+/* be builds and renders; on a backend other than omp the leaves must be
+ * those of the omp build. */
+static void compare_images(const ess_backend_v1 *be, const char *label)
+{
+    const ess_backend_v1 *omp = load_backend("omp");
+    const struct { uint64_t dims[3]; test_pattern pat; ess_voxel_type type; uint32_t brick; } cases[] = {
+        {{48, 40, 56}, PATTERN_BLOBS, ESS_VOXEL_U8, 8},
+        {{32, 32, 32}, PATTERN_BLOBS, ESS_VOXEL_U8, 8}, /* 16x16 views put rays on integer planes */
+        {{50, 50, 50}, PATTERN_SHELL, ESS_VOXEL_F32, 5},
+        {{54, 27, 40}, PATTERN_SPONGE, ESS_VOXEL_U8, 3},
+        {{33, 20, 41}, PATTERN_NOISE, ESS_VOXEL_U16, 8},
+        {{45, 38, 29}, PATTERN_BLOBS, ESS_VOXEL_I16, 16},
+    };
+    const struct { uint32_t frame, frames, w, h; double elev; } views[] = {
+        {0, 4, 64, 48, 0.0}, {1, 4, 64, 48, 0.0}, {1, 8, 64, 48, 0.0}, {5, 17, 64, 48, 20.0},
+        {0, 1, 64, 48, 89.0}, {3, 7, 64, 48, -89.0}, {0, 4, 16, 16, 0.0}, {2, 4, 16, 16, 0.0},
+    };
+    for (size_t c = 0; c < sizeof cases / sizeof cases[0]; c++) {
+        void *buf = make_voxels(cases[c].dims, cases[c].type, cases[c].pat, 800 + c);
+        ess_volume vol;
+        wrap_volume(buf, cases[c].dims, cases[c].type, &vol);
+        ess_tf tf;
+        make_tf(vol.value_min, vol.value_max, 810 + c, 1, &tf);
+        void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
+        ess_accel acc;
+        build_lbvh(be, ctx, cases[c].brick, &vol, &acc);
+        assert_true(acc.tree.count > 1);
+        if (be != omp) {
+            void *octx = open_ctx(omp, &vol, &tf, ESS_FILTER_SW);
+            ess_accel oacc;
+            build_lbvh(omp, octx, cases[c].brick, &vol, &oacc);
+            uint32_t na, nb;
+            int32_t *a = leaf_boxes(&acc.tree, &na), *b = leaf_boxes(&oacc.tree, &nb);
+            assert_int_equal(acc.tree.count, oacc.tree.count);
+            assert_int_equal(na, nb);
+            assert_memory_equal(a, b, sizeof(int32_t) * 6 * na);
+            free(a);
+            free(b);
+            ess_accel_free(&oacc);
+            omp->destroy(octx);
+        }
+        for (size_t w = 0; w < sizeof views / sizeof views[0]; w++) {
+            const uint32_t W = views[w].w, H = views[w].h;
+            uint64_t sn, sl;
+            ess_error err;
+            assert_int_equal(be->use_accel(ctx, NULL, NULL, &err), ESS_OK);
+            float *naive = render_view(be, ctx, &vol, W, H, views[w].frame, views[w].frames, views[w].elev, 0.5f, &sn);
+            assert_int_equal(be->use_accel(ctx, &acc, NULL, &err), ESS_OK);
+            float *limg = render_view(be, ctx, &vol, W, H, views[w].frame, views[w].frames, views[w].elev, 0.5f, &sl);
+            img_diff dd = diff_images(naive, limg, (size_t)W * H);
+            if (dd.identical < 0.9999 || dd.max_abs > 1.0 / 255.0)
+                fprintf(stderr, "%s: case %zu view %zu: identical %.6f max %.3g\n", label, c, w, dd.identical, dd.max_abs);
+            assert_true(dd.identical >= 0.9999);
+            assert_true(dd.max_abs <= 1.0 / 255.0);
+            assert_true(sl <= sn);
+            free(naive);
+            free(limg);
+        }
+        assert_int_equal(be->use_accel(ctx, NULL, NULL, &(ess_error){0}), ESS_OK);
+        ess_accel_free(&acc);
+        be->destroy(ctx);
+        ess_tf_free(&tf);
+        ess_volume_close(&vol);
+        free(buf);
+    }
+}
+
+static void test_images_omp(void **state)
+{
+    (void)state;
+    compare_images(load_backend("omp"), "omp");
+}
+
+static void test_images_cuda(void **state)
+{
+    (void)state;
+    const ess_backend_v1 *cuda = load_backend("cuda");
+    if (!cuda) skip();
+    compare_images(cuda, "cuda");
+}
+
+/* A sparse volume (two small cubes): the tree must actually skip samples. */
+static void test_tree_skips(void **state)
+{
+    (void)state;
+    const ess_backend_v1 *be = load_backend("omp");
+    const uint64_t d[3] = {64, 64, 64};
+    uint8_t *buf = calloc(64 * 64 * 64, 1);
+    for (int z = 0; z < 5; z++)
+        for (int y = 0; y < 5; y++)
+            for (int x = 0; x < 5; x++) {
+                buf[(10 + x) + 64 * ((20 + y) + 64 * (30 + z))] = 220;
+                buf[(45 + x) + 64 * ((40 + y) + 64 * (12 + z))] = 180;
+            }
+    ess_volume vol;
+    wrap_volume(buf, d, ESS_VOXEL_U8, &vol);
+    ess_tf_point pts[3] = {{0, {0, 0, 0, 0}}, {100, {0, 0, 0, 0}}, {255, {1, 1, 1, 0.5f}}};
+    ess_tf tf;
+    ess_error err;
+    assert_int_equal(ess_tf_bake(pts, 3, &tf, &err), ESS_OK);
+    void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
+    ess_accel acc;
+    build_lbvh(be, ctx, 8, &vol, &acc);
+    uint64_t sn, sl;
+    assert_int_equal(be->use_accel(ctx, NULL, NULL, &err), ESS_OK);
+    float *a = render_view(be, ctx, &vol, 48, 48, 1, 5, 15.0, 0.5f, &sn);
+    assert_int_equal(be->use_accel(ctx, &acc, NULL, &err), ESS_OK);
+    float *b = render_view(be, ctx, &vol, 48, 48, 1, 5, 15.0, 0.5f, &sl);
+    if (!(sl * 4 < sn)) fprintf(stderr, "lbvh samples %llu, naive %llu\n", (unsigned long long)sl, (unsigned long long)sn);
+    assert_true(sl * 4 < sn);
+    img_diff dd = diff_images(a, b, 48 * 48);
+    assert_true(dd.identical >= 0.9999);
+    free(a);
+    free(b);
+    assert_int_equal(be->use_accel(ctx, NULL, NULL, &err), ESS_OK);
+    ess_accel_free(&acc);
+    be->destroy(ctx);
+    ess_tf_free(&tf);
+    ess_volume_close(&vol);
+    free(buf);
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_radix_sort),
+        cmocka_unit_test(test_leaves_and_splits),
+        cmocka_unit_test(test_wide_codes),
+        cmocka_unit_test(test_empty_volume),
+        cmocka_unit_test(test_single_brick),
+        cmocka_unit_test(test_threads_same_tree),
+        cmocka_unit_test(test_tree_skips),
+        cmocka_unit_test(test_images_omp),
+        cmocka_unit_test(test_images_cuda),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}

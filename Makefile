@@ -94,7 +94,8 @@ $(CUDA_SO): $(CUDA_SRC) $(wildcard include/essbench/*.h src/backend_cuda/*.cuh) 
 	$(NVCC) $(NVCC_FLAGS) -shared -cudart static $(CUDA_SRC) -o $@ \
 	    -Xlinker --version-script=src/backend_cuda/exports.map
 
-$(BUILD)/tests/%: tests/%.c $(BUILD)/libesscore.a $(wildcard tests/*.h)
+# Some tests compile backend sources in directly (white-box tests of a unit).
+$(BUILD)/tests/%: tests/%.c $(BUILD)/libesscore.a $(wildcard tests/*.h src/backend_omp/*.c src/backend_omp/*.h)
 	@mkdir -p $(dir $@)
 	$(CC) $(CFLAGS_BASE) $(IMG_CFLAGS) -Wno-unused-parameter -fopenmp $< -o $@ $(BUILD)/libesscore.a \
 	    $(LDFLAGS_BASE) $(IMG_LIBS) -lcmocka -ldl -lm

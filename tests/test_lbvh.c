@@ -262,7 +262,7 @@ static void check_case(const uint64_t dims[3], ess_voxel_type type, test_pattern
 static void test_radix_sort(void **state)
 {
     (void)state;
-    const size_t sizes[] = {0, 1, 2, 3, 1000, 4097, 70001};
+    const size_t sizes[] = {0, 1, 2, 3, 1000, 16385, 70001};
     const unsigned bits[] = {1, 8, 9, 30, 63, 64};
     const int threads[] = {1, 2, 3, 5};
     uint64_t seed = 42;

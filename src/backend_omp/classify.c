@@ -2,21 +2,23 @@
  *
  * One pass serves both the voxel mask of omp_classify and the per-brick
  * flags the LBVH needs at any brick edge B. The volume is walked in boxes
- * of at most 32^3 voxels, each box on its own (box + 1)^3 halo read from the
- * stored voxels and converted to float row by row, so no voxel-sized buffer
- * is needed beyond the optional mask itself (a 2048x2048x1920 volume gets
- * its brick flags in a few MiB of scratch). Per box:
- *   - the range of the whole halo, NaN ignored: when the TF is invisible on
- *     it (or it is all NaN) no voxel's neighbourhood range, a sub-range of
- *     it, can be visible, and the box is empty without further work (most
- *     boxes of a sparse volume);
- *   - otherwise the 27-neighbourhood min/max, separably (a 3-wide min/max
- *     along x, then y, then z, the halo repeating the volume's edge voxels
- *     where the box touches it), and the rule per voxel. When only the flag
- *     of a brick is wanted the box stops at its first occupied voxel.
- * Boxes are whole bricks (B >= 8; a brick above 32^3 is cut into boxes),
- * or for small bricks cubes of whole bricks about 8 voxels wide, so every
- * brick's flag is written by the one thread that owns its box(es). */
+ * of at most 32^3 voxels, each on its own halo (one voxel more on every
+ * side, clamped at the volume's faces) read from the stored voxels, so no
+ * voxel-sized buffer is needed beyond the optional mask itself (a
+ * 2048x2048x1920 volume gets its brick flags in under 1 MiB of scratch per
+ * thread). Per box:
+ *   - the range of the whole halo, in the stored type, NaN ignored: when the
+ *     TF is invisible on it (or it is all NaN), it is invisible on every
+ *     voxel's neighbourhood range, a sub-range, and the box is empty without
+ *     further work (most boxes of a sparse volume);
+ *   - otherwise the halo in float and the 27-neighbourhood min/max,
+ *     separably (a 3-wide min/max along x, then y, then z), and the rule
+ *     per voxel, a row's run inside one brick first tested on the union of
+ *     its ranges. With flags only (no mask, no count) a brick is done at its
+ *     first occupied voxel.
+ * The boxes tile units of whole bricks about 32 voxels wide (one brick when
+ * B >= 17, cut into boxes when B > 32), one thread per unit, so each
+ * brick's flag has one writer. */
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -177,6 +179,9 @@ static uint64_t classify_box(const omp_ctx *c, const brick_map *m, const int32_t
     /* z pass and the rule, row by row in runs of one brick each */
     const int32_t B = m->B;
     const size_t slice = (size_t)ny * nx;
+    /* flags only and the box inside one brick: done at its first occupied voxel */
+    int single = m->flags_only;
+    for (int a = 0; a < 3; a++) single &= o[a] / B == (o[a] + n[a] - 1) / B;
     uint64_t count = 0;
     for (int32_t k = 0; k < nz; k++)
         for (int32_t j = 0; j < ny; j++) {
@@ -215,7 +220,10 @@ static uint64_t classify_box(const omp_ctx *c, const brick_map *m, const int32_t
                     any |= occ;
                     if (occ && m->flags_only) break;
                 }
-                if (any) frow[bx] = 1;
+                if (any) {
+                    frow[bx] = 1;
+                    if (single) return count;
+                }
                 x0 = x1;
             }
         }

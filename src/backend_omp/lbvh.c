@@ -35,7 +35,7 @@
 
 #define LEAF_BIT 0x80000000u
 #define AXIS_BITS 21
-#define PAR_MIN 4096 /* below this many items one thread does the step */
+#define PAR_MIN 16384 /* below this many items one thread does the step */
 
 /* ---- Morton codes ------------------------------------------------------------ */
 

@@ -14,7 +14,7 @@
 
 #define DIGIT_BITS 8
 #define RADIX (1u << DIGIT_BITS)
-#define MIN_BLOCK 2048 /* keys per thread below which more threads only cost */
+#define MIN_BLOCK 16384 /* keys per thread below which more threads only cost */
 
 int omp_radix_sort_u64(uint64_t *keys, uint64_t *tmp, size_t n, unsigned key_bits, int threads)
 {

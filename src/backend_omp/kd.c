@@ -548,6 +548,12 @@ static ess_status layout(kd_pool *pool, uint32_t count, ess_hierarchy *tree, ess
 ess_status omp_kd_build(omp_ctx *c, const ess_build_params *p, ess_hierarchy *tree, ess_phases *ph,
                         ess_error *err)
 {
+    return omp_kd_build_visit(c, p, tree, ph, NULL, NULL, err);
+}
+
+ess_status omp_kd_build_visit(omp_ctx *c, const ess_build_params *p, ess_hierarchy *tree, ess_phases *ph,
+                              omp_svt_visitor visit, void *arg, ess_error *err)
+{
     tree->nodes = NULL;
     tree->count = 0;
     if (p->plane_step < 1) return ess_fail(err, ESS_E_USAGE, "omp kd: --plane-step must be >= 1");
@@ -569,9 +575,10 @@ ess_status omp_kd_build(omp_ctx *c, const ess_build_params *p, ess_hierarchy *tr
     int32_t rlo[3], rhi[3];
     if (!omp_svt_tight(&s, vlo, s.dims, rlo, rhi)) {
         /* nothing visible: the empty tree */
-        omp_svt_free(&s);
         ess_phases_add(ph, "split", omp_now_ms() - t2);
-        return ESS_OK;
+        if (visit) st = visit(&s, arg, err);
+        omp_svt_free(&s);
+        return st;
     }
     kd_pool *pool = calloc(1, sizeof *pool);
     kd_tnode *first = calloc(POOL_CHUNK, sizeof *first);
@@ -608,8 +615,13 @@ ess_status omp_kd_build(omp_ctx *c, const ess_build_params *p, ess_hierarchy *tr
     }
     pool_free(pool);
     free(pool);
-    omp_svt_free(&s);
+    if (!visit) omp_svt_free(&s);
     ess_phases_add(ph, "split", omp_now_ms() - t2);
+    if (visit) {
+        /* the SVTs outlive the split only for the visitor (its own phases) */
+        if (!st) st = visit(&s, arg, err);
+        omp_svt_free(&s);
+    }
     if (st) ess_hierarchy_free(tree);
     return st;
 }

@@ -74,4 +74,13 @@ int omp_svt_tight(const omp_svt *s, const int32_t lo[3], const int32_t hi[3], in
 ess_status omp_kd_build(omp_ctx *c, const ess_build_params *p, ess_hierarchy *tree, ess_phases *ph,
                         ess_error *err);
 
+/* What else a structure derives from the same occupancy (the hybrid's
+ * grid): called once the tree is built (also when it is empty), with the
+ * bricks and their tables still alive; its failure fails the build. */
+typedef ess_status (*omp_svt_visitor)(const omp_svt *s, void *arg, ess_error *err);
+
+/* omp_kd_build, then visit(s, arg) before the SVTs are freed. */
+ess_status omp_kd_build_visit(omp_ctx *c, const ess_build_params *p, ess_hierarchy *tree, ess_phases *ph,
+                              omp_svt_visitor visit, void *arg, ess_error *err);
+
 #endif

@@ -117,7 +117,7 @@ static ess_status run(const ess_run_options *o, ess_volume *vol, ess_tf *tf, ess
     rep->build_total_ms = ess_now_ms() - tb;
     ess_progress_end();
     if (st) goto done;
-    if (accel.kind == ESS_STRUCT_GRID) rep->grid = accel.grid;
+    if (accel.kind == ESS_STRUCT_GRID || accel.kind == ESS_STRUCT_HYBRID) rep->grid = accel.grid;
     if (accel.kind == ESS_STRUCT_KD || accel.kind == ESS_STRUCT_LBVH || accel.kind == ESS_STRUCT_HYBRID) {
         rep->has_tree = 1;
         rep->tree = accel.tree;

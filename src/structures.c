@@ -12,6 +12,7 @@ const ess_structure_info ess_structures[] = {
     {"kd-mls128", "k-d tree, deep (leaf <= 8^3), max leaf size 128^3", {ESS_STRUCT_KD, 16, ESS_HALT_DEEP, 128, 1, 8, 4, 0}},
     {"kd", "k-d tree for experiments: --halt shallow|deep, --mls M, --plane-step G", {ESS_STRUCT_KD, 16, ESS_HALT_DEEP, 0, 1, 8, 4, 0}},
     {"lbvh", "linear BVH (Karras) over the non-empty B^3 bricks (--brick, default 8)", {ESS_STRUCT_LBVH, 16, ESS_HALT_DEEP, 0, 1, 8, 4, 0}},
+    {"hybrid", "shallow k-d tree + global grid of occupied macro cells inside its leaves (--cell)", {ESS_STRUCT_HYBRID, 16, ESS_HALT_SHALLOW, 0, 1, 8, 4, 0}},
 };
 const int ess_structure_count = (int)(sizeof ess_structures / sizeof ess_structures[0]);
 

@@ -6,6 +6,7 @@
 #include <string.h>
 #include <time.h>
 
+#include "hybrid.h"
 #include "omp_backend.h"
 #include "svt.h"
 
@@ -98,6 +99,8 @@ static ess_status omp_build(void *ctx, const ess_build_params *p, ess_accel *out
         return omp_kd_build(c, p, &out->tree, ph, err);
     case ESS_STRUCT_LBVH:
         return omp_lbvh_build(c, p, &out->tree, ph, err);
+    case ESS_STRUCT_HYBRID:
+        return omp_hybrid_build(c, p, out, ph, err);
     default:
         return ess_fail(err, ESS_E_USAGE, "omp: this structure is not implemented yet");
     }
@@ -108,13 +111,18 @@ static ess_status omp_use_accel(void *ctx, const ess_accel *accel, ess_phases *p
     omp_ctx *c = ctx;
     ess_status st = omp_ensure_voxels(c, ph, err);
     if (st) return st;
-    if (accel && accel->kind == ESS_STRUCT_HYBRID)
-        return ess_fail(err, ESS_E_USAGE, "omp: cannot render this structure yet");
-    if (accel && (accel->kind == ESS_STRUCT_KD || accel->kind == ESS_STRUCT_LBVH)) {
+    if (accel && (accel->kind == ESS_STRUCT_KD || accel->kind == ESS_STRUCT_LBVH || accel->kind == ESS_STRUCT_HYBRID)) {
         ess_status vs = ess_hierarchy_check(&accel->tree, c->dims, err);
         if (vs) return vs;
     }
-    if (accel && accel->kind == ESS_STRUCT_GRID && c->vol) {
+    if (accel && (accel->kind == ESS_STRUCT_GRID || accel->kind == ESS_STRUCT_HYBRID) && c->vol) {
+        /* the DDA indexes flags by cell: a grid of another volume or cell
+         * size would read past them */
+        const ess_grid *g = &accel->grid;
+        if (g->cell < 1 || !g->visible ||
+            g->count != (uint64_t)g->cells[0] * g->cells[1] * g->cells[2])
+            return ess_fail(err, ESS_E_INTERNAL, "omp: malformed grid (cell %u, %llu cells, flags %s)", g->cell,
+                            (unsigned long long)g->count, g->visible ? "present" : "missing");
         for (int a = 0; a < 3; a++) {
             uint64_t want = ((uint64_t)c->dims[a] + accel->grid.cell - 1) / accel->grid.cell;
             if (accel->grid.cells[a] != want)

@@ -1,0 +1,617 @@
+/* Hybrid grids (a shallow k-d tree plus a global grid of occupied macro
+ * cells) on the OpenMP backend: the cell flags against a brute-force
+ * occupancy (a triple loop over every voxel's clamped 3x3x3 neighbourhood
+ * and an independent "alpha > 0 somewhere on [min, max]" test), the tree
+ * against the kd-shallow tree of the same input, hybrid images against naive
+ * images on OpenMP and CUDA, the grid skipping holes inside a shallow leaf,
+ * validation in use_accel, the options and the stats of `run`. */
+#include "support.h"
+
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include "../src/commands.h"
+#include "../src/run_options.h"
+#include "essbench/classify.h"
+
+/* ---- the brute-force occupancy ------------------------------------------------ */
+
+/* alpha > 0 somewhere on [mn, mx]: the interpolated alpha at both ends, or
+ * any table entry strictly between them (alpha is piecewise linear). */
+static int ref_visible(const ess_tf *tf, float mn, float mx)
+{
+    ess_tf_lut lut = ess_tf_lut_of(tf);
+    const double pa = ess_tf_pos(&lut, mn), pb = ess_tf_pos(&lut, mx);
+    const float *e = tf->rgba;
+    const double ends[2] = {pa, pb};
+    for (int k = 0; k < 2; k++) {
+        uint32_t i = (uint32_t)ends[k];
+        if (i > tf->entries - 2) i = tf->entries - 2;
+        const double f = ends[k] - i;
+        if ((1.0 - f) * e[4 * i + 3] + f * e[4 * i + 7] > 0.0) return 1;
+    }
+    for (uint32_t i = 0; i < tf->entries; i++)
+        if ((double)i > pa && (double)i < pb && e[4 * i + 3] > 0.0f) return 1;
+    return 0;
+}
+
+/* One byte per voxel: its region is occupied (NaN ignored, all-NaN empty). */
+static uint8_t *ref_occupancy(const ess_volume *vol, const ess_tf *tf)
+{
+    const int64_t X = (int64_t)vol->dims[0], Y = (int64_t)vol->dims[1], Z = (int64_t)vol->dims[2];
+    uint8_t *m = calloc(vol->voxels, 1);
+    assert_non_null(m);
+    for (int64_t z = 0; z < Z; z++)
+        for (int64_t y = 0; y < Y; y++)
+            for (int64_t x = 0; x < X; x++) {
+                float mn = NAN, mx = NAN;
+                for (int64_t dz = -1; dz <= 1; dz++)
+                    for (int64_t dy = -1; dy <= 1; dy++)
+                        for (int64_t dx = -1; dx <= 1; dx++) {
+                            const int64_t xx = x + dx < 0 ? 0 : (x + dx >= X ? X - 1 : x + dx);
+                            const int64_t yy = y + dy < 0 ? 0 : (y + dy >= Y ? Y - 1 : y + dy);
+                            const int64_t zz = z + dz < 0 ? 0 : (z + dz >= Z ? Z - 1 : z + dz);
+                            const float v = ess_volume_voxel_f(vol, (uint64_t)(xx + X * (yy + Y * zz)));
+                            if (v != v) continue;
+                            mn = mn != mn || v < mn ? v : mn;
+                            mx = mx != mx || v > mx ? v : mx;
+                        }
+                m[x + X * (y + Y * z)] = (uint8_t)(mn == mn && ref_visible(tf, mn, mx));
+            }
+    return m;
+}
+
+/* ---- building -------------------------------------------------------------- */
+
+static ess_build_params hybrid_params(uint32_t cell)
+{
+    ess_build_params bp = {.kind = ESS_STRUCT_HYBRID, .cell = cell, .halt = ESS_HALT_SHALLOW, .mls = 0,
+                           .plane_step = 1, .brick = 8, .bins = 4};
+    return bp;
+}
+
+static ess_build_params kd_shallow_params(void)
+{
+    ess_build_params bp = {.kind = ESS_STRUCT_KD, .cell = 16, .halt = ESS_HALT_SHALLOW, .mls = 0, .plane_step = 1,
+                           .brick = 8, .bins = 4};
+    return bp;
+}
+
+static void build(const ess_backend_v1 *be, void *ctx, const ess_build_params *bp, ess_accel *acc)
+{
+    ess_phases ph = {0};
+    ess_error err;
+    const ess_status st = be->build(ctx, bp, acc, &ph, &err);
+    if (st) fprintf(stderr, "build: %s\n", err.msg);
+    assert_int_equal(st, ESS_OK);
+    assert_int_equal(acc->kind, bp->kind);
+    if (bp->kind == ESS_STRUCT_HYBRID) {
+        /* the k-d phases, then the cells */
+        assert_int_equal(ph.count, 4);
+        assert_string_equal(ph.p[0].name, "classify");
+        assert_string_equal(ph.p[1].name, "svt");
+        assert_string_equal(ph.p[2].name, "split");
+        assert_string_equal(ph.p[3].name, "cells");
+    }
+}
+
+/* The grid part: shape, no ranges, and every flag from the occupancy of the
+ * voxels inside its cell (no halo of its own: the occupancy carries it). */
+static void check_cells(const ess_volume *vol, const uint8_t *occ, const ess_grid *g, uint32_t cell)
+{
+    const int64_t X = (int64_t)vol->dims[0], Y = (int64_t)vol->dims[1], Z = (int64_t)vol->dims[2];
+    assert_int_equal(g->cell, cell);
+    for (int a = 0; a < 3; a++) assert_int_equal(g->cells[a], (vol->dims[a] + cell - 1) / cell);
+    assert_int_equal(g->count, (uint64_t)g->cells[0] * g->cells[1] * g->cells[2]);
+    assert_null(g->range);
+    assert_non_null(g->visible);
+    const int64_t C = cell;
+    uint64_t visible = 0;
+    for (int64_t cz = 0; cz < g->cells[2]; cz++)
+        for (int64_t cy = 0; cy < g->cells[1]; cy++)
+            for (int64_t cx = 0; cx < g->cells[0]; cx++) {
+                int want = 0;
+                for (int64_t z = cz * C; z < (cz + 1) * C && z < Z && !want; z++)
+                    for (int64_t y = cy * C; y < (cy + 1) * C && y < Y && !want; y++)
+                        for (int64_t x = cx * C; x < (cx + 1) * C && x < X; x++)
+                            if (occ[x + X * (y + Y * z)]) {
+                                want = 1;
+                                break;
+                            }
+                const uint64_t i = (uint64_t)(cx + g->cells[0] * (cy + g->cells[1] * cz));
+                if (g->visible[i] != want)
+                    fprintf(stderr, "cell %lld,%lld,%lld of edge %u: flag %u, brute force %d\n", (long long)cx,
+                            (long long)cy, (long long)cz, cell, g->visible[i], want);
+                assert_int_equal(g->visible[i], want);
+                visible += (uint64_t)want;
+            }
+    assert_int_equal(g->visible_count, visible);
+}
+
+typedef struct vol_case {
+    uint64_t dims[3];
+    test_pattern pat;
+    ess_voxel_type type;
+    int tf_kind; /* 0 random with spikes, 1 visible everywhere, 2 invisible everywhere, 3 random + NaN holes */
+} vol_case;
+
+static void open_case(const vol_case *c, uint64_t seed, void **buf, ess_volume *vol, ess_tf *tf)
+{
+    *buf = make_voxels(c->dims, c->type, c->pat, seed);
+    if (c->tf_kind == 3) {
+        assert_int_equal(c->type, ESS_VOXEL_F32);
+        const uint64_t n = c->dims[0] * c->dims[1] * c->dims[2];
+        for (uint64_t i = 0; i < n; i += 11) ((float *)*buf)[i] = NAN;
+    }
+    wrap_volume(*buf, c->dims, c->type, vol);
+    if (c->tf_kind == 0 || c->tf_kind == 3) {
+        make_tf(vol->value_min, vol->value_max + 1.0, seed + 3, 1, tf);
+    } else {
+        const float a = c->tf_kind == 1 ? 0.2f : 0.0f;
+        ess_tf_point pts[2] = {{vol->value_min - 1.0, {1, 1, 1, a}}, {vol->value_max + 1.0, {1, 1, 1, a}}};
+        ess_error err;
+        assert_int_equal(ess_tf_bake(pts, 2, tf, &err), ESS_OK);
+    }
+}
+
+/* Sizes around the 32^3 SVT bricks (partial bricks at the far faces, cells
+ * straddling bricks, cells larger than bricks), full bricks (all visible),
+ * nothing visible (the empty tree), NaN voxels. */
+static const vol_case cell_cases[] = {
+    {{1, 1, 1}, PATTERN_NOISE, ESS_VOXEL_U8, 1},     {{17, 9, 33}, PATTERN_BLOBS, ESS_VOXEL_F32, 0},
+    {{70, 35, 45}, PATTERN_BLOBS, ESS_VOXEL_U8, 0},  {{54, 27, 40}, PATTERN_SPONGE, ESS_VOXEL_U8, 0},
+    {{50, 50, 50}, PATTERN_SHELL, ESS_VOXEL_U16, 0}, {{66, 40, 33}, PATTERN_NOISE, ESS_VOXEL_I16, 0},
+    {{70, 9, 35}, PATTERN_BLOBS, ESS_VOXEL_U8, 1},   {{40, 40, 8}, PATTERN_SHELL, ESS_VOXEL_U8, 2},
+    {{45, 38, 36}, PATTERN_BLOBS, ESS_VOXEL_F32, 3},
+};
+
+static void test_cells_brute_force(void **state)
+{
+    (void)state;
+    const ess_backend_v1 *be = load_backend("omp");
+    assert_non_null(be);
+    const uint32_t cells[] = {16, 1, 5, 13, 32, 48};
+    for (size_t c = 0; c < sizeof cell_cases / sizeof cell_cases[0]; c++) {
+        void *buf;
+        ess_volume vol;
+        ess_tf tf;
+        open_case(&cell_cases[c], 900 + 13 * c, &buf, &vol, &tf);
+        void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
+        uint8_t *occ = ref_occupancy(&vol, &tf);
+        uint64_t occupied = 0;
+        for (uint64_t i = 0; i < vol.voxels; i++) occupied += occ[i];
+        /* the edge cases are what they claim to be */
+        if (cell_cases[c].tf_kind == 1) assert_int_equal(occupied, vol.voxels);
+        if (cell_cases[c].tf_kind == 2) assert_int_equal(occupied, 0);
+        if (cell_cases[c].tf_kind == 0) assert_true(occupied > 0 && occupied < vol.voxels);
+        for (size_t k = 0; k < sizeof cells / sizeof cells[0]; k++) {
+            /* the expensive small cells once per few cases */
+            if (cells[k] == 1 && c % 3) continue;
+            ess_build_params bp = hybrid_params(cells[k]);
+            ess_accel acc;
+            build(be, ctx, &bp, &acc);
+            check_cells(&vol, occ, &acc.grid, cells[k]);
+            if (!occupied) assert_int_equal(acc.tree.count, 0);
+            ess_accel_free(&acc);
+        }
+        free(occ);
+        be->destroy(ctx);
+        ess_tf_free(&tf);
+        ess_volume_close(&vol);
+        free(buf);
+    }
+}
+
+/* ---- the tree part --------------------------------------------------------- */
+
+static void assert_same_tree(const ess_hierarchy *a, const ess_hierarchy *b)
+{
+    assert_int_equal(a->count, b->count);
+    for (uint32_t i = 0; i < a->count; i++) {
+        const ess_node *x = &a->nodes[i], *y = &b->nodes[i];
+        for (int k = 0; k < 3; k++) {
+            assert_int_equal(x->lo[k], y->lo[k]);
+            assert_int_equal(x->hi[k], y->hi[k]);
+        }
+        assert_int_equal(x->first_child, y->first_child);
+        assert_int_equal(x->parent, y->parent);
+    }
+}
+
+/* The same k-d tree as kd-shallow (whatever the cell size), and the k-d
+ * options shape it the same way as they shape a kd build. */
+static void test_tree_is_kd_shallow(void **state)
+{
+    (void)state;
+    const ess_backend_v1 *be = load_backend("omp");
+    const vol_case cases[] = {
+        {{96, 80, 72}, PATTERN_BLOBS, ESS_VOXEL_U8, 0},  {{81, 81, 81}, PATTERN_SPONGE, ESS_VOXEL_U8, 0},
+        {{64, 70, 60}, PATTERN_SHELL, ESS_VOXEL_F32, 0}, {{33, 20, 41}, PATTERN_NOISE, ESS_VOXEL_U16, 0},
+        {{20, 30, 10}, PATTERN_SHELL, ESS_VOXEL_U8, 2},
+    };
+    for (size_t c = 0; c < sizeof cases / sizeof cases[0]; c++) {
+        void *buf;
+        ess_volume vol;
+        ess_tf tf;
+        open_case(&cases[c], 40 + c, &buf, &vol, &tf);
+        void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
+        ess_build_params kp = kd_shallow_params();
+        ess_accel kd;
+        build(be, ctx, &kp, &kd);
+        if (cases[c].tf_kind == 0) assert_true(kd.tree.count > 1); /* a tree worth comparing */
+        const uint32_t cells[] = {16, 7};
+        for (int k = 0; k < 2; k++) {
+            ess_build_params hp = hybrid_params(cells[k]);
+            ess_accel hy;
+            build(be, ctx, &hp, &hy);
+            assert_same_tree(&hy.tree, &kd.tree);
+            ess_accel_free(&hy);
+        }
+        /* deep with MLS: the hybrid's tree follows the k-d options */
+        ess_build_params kd32 = kp, hy32 = hybrid_params(16);
+        kd32.halt = hy32.halt = ESS_HALT_DEEP;
+        kd32.mls = hy32.mls = 32;
+        ess_accel a, b;
+        build(be, ctx, &kd32, &a);
+        build(be, ctx, &hy32, &b);
+        assert_same_tree(&b.tree, &a.tree);
+        ess_accel_free(&a);
+        ess_accel_free(&b);
+        ess_accel_free(&kd);
+        be->destroy(ctx);
+        ess_tf_free(&tf);
+        ess_volume_close(&vol);
+        free(buf);
+    }
+}
+
+/* ---- images ---------------------------------------------------------------- */
+
+/* Built on OpenMP, rendered by rbe: hybrid against naive of the same
+ * renderer; on OpenMP also against kd-shallow, whose samples are a superset
+ * (the hybrid marches only the visible cells of the same leaves). */
+static void compare_images(const ess_backend_v1 *rbe, const char *label)
+{
+    const ess_backend_v1 *omp = load_backend("omp");
+    const struct { uint64_t dims[3]; test_pattern pat; ess_voxel_type type; uint32_t cell; } cases[] = {
+        {{48, 40, 56}, PATTERN_BLOBS, ESS_VOXEL_U8, 16},
+        {{32, 32, 32}, PATTERN_BLOBS, ESS_VOXEL_U8, 8}, /* 16x16 views put rays on integer planes */
+        {{60, 60, 60}, PATTERN_SHELL, ESS_VOXEL_F32, 8},
+        {{54, 27, 40}, PATTERN_SPONGE, ESS_VOXEL_U8, 3},
+        {{81, 81, 81}, PATTERN_SPONGE, ESS_VOXEL_U16, 16},
+        {{33, 20, 41}, PATTERN_NOISE, ESS_VOXEL_U16, 5},
+    };
+    /* axis-parallel, 90 and 45 degrees, an odd angle, elevations +-89 */
+    const struct { uint32_t frame, frames, w, h; double elev; } views[] = {
+        {0, 4, 64, 48, 0.0}, {1, 4, 64, 48, 0.0}, {1, 8, 64, 48, 0.0}, {5, 17, 64, 48, 20.0},
+        {0, 1, 64, 48, 89.0}, {3, 7, 64, 48, -89.0}, {0, 4, 16, 16, 0.0}, {2, 4, 16, 16, 0.0},
+    };
+    for (size_t c = 0; c < sizeof cases / sizeof cases[0]; c++) {
+        void *buf = make_voxels(cases[c].dims, cases[c].type, cases[c].pat, 1700 + c);
+        ess_volume vol;
+        wrap_volume(buf, cases[c].dims, cases[c].type, &vol);
+        ess_tf tf;
+        make_tf(vol.value_min, vol.value_max, 1710 + c, 1, &tf);
+        void *bctx = open_ctx(omp, &vol, &tf, ESS_FILTER_SW);
+        void *rctx = rbe == omp ? bctx : open_ctx(rbe, &vol, &tf, ESS_FILTER_SW);
+        ess_build_params hp = hybrid_params(cases[c].cell), kp = kd_shallow_params();
+        ess_accel hy, kd;
+        build(omp, bctx, &hp, &hy);
+        build(omp, bctx, &kp, &kd);
+        assert_true(hy.grid.visible_count > 0);
+        for (size_t w = 0; w < sizeof views / sizeof views[0]; w++) {
+            const uint32_t W = views[w].w, H = views[w].h;
+            uint64_t sn, sh, sk;
+            ess_error err;
+            assert_int_equal(rbe->use_accel(rctx, NULL, NULL, &err), ESS_OK);
+            float *naive = render_view(rbe, rctx, &vol, W, H, views[w].frame, views[w].frames, views[w].elev, 0.5f, &sn);
+            ess_status st = rbe->use_accel(rctx, &hy, NULL, &err);
+            if (st) fprintf(stderr, "%s use_accel: %s\n", label, err.msg);
+            assert_int_equal(st, ESS_OK);
+            float *himg = render_view(rbe, rctx, &vol, W, H, views[w].frame, views[w].frames, views[w].elev, 0.5f, &sh);
+            const img_diff d = diff_images(naive, himg, (size_t)W * H);
+            if (d.identical < 0.9999 || d.max_abs > 1.0 / 255.0)
+                fprintf(stderr, "%s: case %zu view %zu: identical %.6f max %.3g\n", label, c, w, d.identical, d.max_abs);
+            assert_true(d.identical >= 0.9999);
+            assert_true(d.max_abs <= 1.0 / 255.0);
+            assert_true(sh <= sn);
+            if (rbe == omp) {
+                assert_int_equal(rbe->use_accel(rctx, &kd, NULL, &err), ESS_OK);
+                float *kimg = render_view(rbe, rctx, &vol, W, H, views[w].frame, views[w].frames, views[w].elev, 0.5f, &sk);
+                assert_true(sh <= sk);
+                free(kimg);
+            }
+            free(naive);
+            free(himg);
+        }
+        assert_int_equal(rbe->use_accel(rctx, NULL, NULL, &(ess_error){0}), ESS_OK);
+        ess_accel_free(&hy);
+        ess_accel_free(&kd);
+        if (rctx != bctx) rbe->destroy(rctx);
+        omp->destroy(bctx);
+        ess_tf_free(&tf);
+        ess_volume_close(&vol);
+        free(buf);
+    }
+}
+
+static void test_images_omp(void **state)
+{
+    (void)state;
+    compare_images(load_backend("omp"), "omp");
+}
+
+/* Built on the CPU, rendered by CUDA. */
+static void test_images_cuda(void **state)
+{
+    (void)state;
+    const ess_backend_v1 *cuda = load_backend("cuda");
+    if (!cuda) skip();
+    compare_images(cuda, "cuda");
+}
+
+/* A closed hollow box, walls 3 voxels thick: every plane cuts it into two
+ * halves whose tight boxes fill the node, so kd-shallow keeps the whole box
+ * as one leaf and marches its empty inside; the grid skips it. */
+static void test_skips_holes_in_leaves(void **state)
+{
+    (void)state;
+    const ess_backend_v1 *be = load_backend("omp");
+    const uint64_t dims[3] = {96, 80, 72};
+    uint8_t *buf = calloc(96 * 80 * 72, 1);
+    assert_non_null(buf);
+    for (int z = 6; z < 66; z++)
+        for (int y = 8; y < 72; y++)
+            for (int x = 10; x < 86; x++) {
+                const int wall = x < 13 || x >= 83 || y < 11 || y >= 69 || z < 9 || z >= 63;
+                buf[x + 96 * (y + 80 * z)] = wall ? 200 : 0;
+            }
+    ess_volume vol;
+    wrap_volume(buf, dims, ESS_VOXEL_U8, &vol);
+    ess_tf_point pts[3] = {{0, {0, 0, 0, 0}}, {100, {1, 1, 1, 0}}, {255, {1, 0.5f, 0.2f, 0.05f}}};
+    ess_tf tf;
+    ess_error err;
+    assert_int_equal(ess_tf_bake(pts, 3, &tf, &err), ESS_OK);
+    void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
+    ess_build_params hp = hybrid_params(8), kp = kd_shallow_params();
+    ess_accel hy, kd;
+    build(be, ctx, &hp, &hy);
+    build(be, ctx, &kp, &kd);
+    /* one leaf: the walls plus their halo */
+    assert_int_equal(kd.tree.count, 1);
+    assert_same_tree(&hy.tree, &kd.tree);
+    /* the cells wholly inside the hollow (voxels 14..81, 12..67, 10..61 are
+     * unoccupied) are off: x cells 2..9, y 2..7, z 2..6 */
+    assert_true(hy.grid.visible_count + 8 * 6 * 5 <= hy.grid.count);
+    for (int z = 2; z <= 6; z++)
+        for (int y = 2; y <= 7; y++)
+            for (int x = 2; x <= 9; x++) assert_int_equal(hy.grid.visible[x + 12 * (y + 10 * z)], 0);
+    const struct { uint32_t frame, frames; double elev; } views[] = {{0, 4, 0.0}, {1, 8, 0.0}, {3, 11, 30.0}};
+    for (int v = 0; v < 3; v++) {
+        uint64_t sn, sk, sh;
+        assert_int_equal(be->use_accel(ctx, NULL, NULL, &err), ESS_OK);
+        float *a = render_view(be, ctx, &vol, 48, 40, views[v].frame, views[v].frames, views[v].elev, 0.5f, &sn);
+        assert_int_equal(be->use_accel(ctx, &kd, NULL, &err), ESS_OK);
+        float *b = render_view(be, ctx, &vol, 48, 40, views[v].frame, views[v].frames, views[v].elev, 0.5f, &sk);
+        assert_int_equal(be->use_accel(ctx, &hy, NULL, &err), ESS_OK);
+        float *c = render_view(be, ctx, &vol, 48, 40, views[v].frame, views[v].frames, views[v].elev, 0.5f, &sh);
+        /* strictly fewer, and by a margin: the hollow is most of the box */
+        assert_true(sh < sk);
+        assert_true(sh * 2 < sk);
+        assert_true(sk < sn);
+        const img_diff dk = diff_images(a, b, 48 * 40), dh = diff_images(a, c, 48 * 40);
+        assert_true(dk.identical >= 0.9999 && dk.max_abs <= 1.0 / 255.0);
+        assert_true(dh.identical >= 0.9999 && dh.max_abs <= 1.0 / 255.0);
+        free(a);
+        free(b);
+        free(c);
+    }
+    ess_accel_free(&hy);
+    ess_accel_free(&kd);
+    be->destroy(ctx);
+    ess_tf_free(&tf);
+    ess_volume_close(&vol);
+    free(buf);
+}
+
+/* Nothing visible: an empty tree and no cell on; rendering takes no sample. */
+static void test_nothing_visible(void **state)
+{
+    (void)state;
+    const ess_backend_v1 *be = load_backend("omp");
+    const vol_case c = {{40, 33, 35}, PATTERN_BLOBS, ESS_VOXEL_U8, 2};
+    void *buf;
+    ess_volume vol;
+    ess_tf tf;
+    open_case(&c, 5, &buf, &vol, &tf);
+    void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
+    ess_build_params hp = hybrid_params(16);
+    ess_accel hy;
+    build(be, ctx, &hp, &hy);
+    assert_int_equal(hy.tree.count, 0);
+    assert_int_equal(hy.grid.visible_count, 0);
+    assert_int_equal(hy.grid.count, 3 * 3 * 3);
+    ess_error err;
+    assert_int_equal(be->use_accel(ctx, &hy, NULL, &err), ESS_OK);
+    uint64_t samples = 1;
+    float *img = render_view(be, ctx, &vol, 32, 24, 1, 8, 10.0, 0.5f, &samples);
+    assert_int_equal(samples, 0);
+    for (size_t i = 0; i < 32 * 24 * 4; i++) assert_true(img[i] == 0.0f);
+    free(img);
+    ess_accel_free(&hy);
+    be->destroy(ctx);
+    ess_tf_free(&tf);
+    ess_volume_close(&vol);
+    free(buf);
+}
+
+/* use_accel refuses a hybrid whose tree or grid does not fit the volume,
+ * and build refuses a cell edge of 0. */
+static void test_validation(void **state)
+{
+    (void)state;
+    const ess_backend_v1 *be = load_backend("omp");
+    const vol_case c = {{40, 33, 35}, PATTERN_BLOBS, ESS_VOXEL_U8, 0};
+    void *buf;
+    ess_volume vol;
+    ess_tf tf;
+    open_case(&c, 6, &buf, &vol, &tf);
+    void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
+    ess_build_params hp = hybrid_params(8);
+    ess_accel hy;
+    build(be, ctx, &hp, &hy);
+    assert_true(hy.tree.count >= 1);
+    ess_error err;
+    assert_int_equal(be->use_accel(ctx, &hy, NULL, &err), ESS_OK);
+    ess_accel bad = hy;
+    bad.grid.cells[0]--;
+    bad.grid.count = (uint64_t)bad.grid.cells[0] * bad.grid.cells[1] * bad.grid.cells[2];
+    assert_int_equal(be->use_accel(ctx, &bad, NULL, &err), ESS_E_INTERNAL);
+    bad = hy;
+    bad.grid.count++;
+    assert_int_equal(be->use_accel(ctx, &bad, NULL, &err), ESS_E_INTERNAL);
+    bad = hy;
+    bad.grid.visible = NULL;
+    assert_int_equal(be->use_accel(ctx, &bad, NULL, &err), ESS_E_INTERNAL);
+    bad = hy;
+    bad.grid.cell = 0;
+    assert_int_equal(be->use_accel(ctx, &bad, NULL, &err), ESS_E_INTERNAL);
+    /* a tree node outside the volume */
+    ess_node *nodes = malloc(hy.tree.count * sizeof *nodes);
+    assert_non_null(nodes);
+    memcpy(nodes, hy.tree.nodes, hy.tree.count * sizeof *nodes);
+    nodes[0].hi[2] = 36;
+    bad = hy;
+    bad.tree.nodes = nodes;
+    assert_int_equal(be->use_accel(ctx, &bad, NULL, &err), ESS_E_INTERNAL);
+    free(nodes);
+    ess_build_params zero = hybrid_params(0);
+    ess_accel none;
+    assert_int_equal(be->build(ctx, &zero, &none, NULL, &err), ESS_E_USAGE);
+    assert_null(none.grid.visible);
+    assert_null(none.tree.nodes);
+    assert_int_equal(be->use_accel(ctx, NULL, NULL, &err), ESS_OK);
+    ess_accel_free(&hy);
+    be->destroy(ctx);
+    ess_tf_free(&tf);
+    ess_volume_close(&vol);
+    free(buf);
+}
+
+/* ---- options and the run command --------------------------------------------- */
+
+static int parse(ess_run_options *o, int argc, const char **argv)
+{
+    return ess_run_options_parse(argc, (char **)argv, o);
+}
+
+static void test_options(void **state)
+{
+    (void)state;
+    ess_run_options o;
+    const char *a1[] = {"run", "--volume", "v.raw", "--tf", "t.tf", "--structure", "hybrid", NULL};
+    assert_int_equal(parse(&o, 7, a1), ESS_OK);
+    assert_int_equal(o.params.kind, ESS_STRUCT_HYBRID);
+    assert_int_equal(o.params.cell, 16);
+    assert_int_equal(o.params.halt, ESS_HALT_SHALLOW);
+    assert_int_equal(o.params.mls, 0);
+    assert_int_equal(o.params.plane_step, 1);
+    const char *a2[] = {"run", "--volume", "v.raw", "--tf", "t.tf", "--structure", "hybrid",
+                        "--cell", "8", "--dump-tree", "x.csv", NULL};
+    assert_int_equal(parse(&o, 11, a2), ESS_OK);
+    assert_int_equal(o.params.cell, 8);
+    assert_string_equal(o.dump_tree_path, "x.csv");
+}
+
+static char *slurp(const char *path)
+{
+    FILE *f = fopen(path, "rb");
+    assert_non_null(f);
+    fseek(f, 0, SEEK_END);
+    const long n = ftell(f);
+    fseek(f, 0, SEEK_SET);
+    char *s = malloc((size_t)n + 1);
+    assert_non_null(s);
+    assert_int_equal(fread(s, 1, (size_t)n, f), (size_t)n);
+    s[n] = '\0';
+    fclose(f);
+    return s;
+}
+
+/* The number after "key": inside the object that starts at "obj": (-1 if none). */
+static double json_in(const char *json, const char *obj, const char *key)
+{
+    char pat[64];
+    snprintf(pat, sizeof pat, "\"%s\": {", obj);
+    const char *o = strstr(json, pat);
+    if (!o) return -1.0;
+    const char *end = strchr(o, '}');
+    snprintf(pat, sizeof pat, "\"%s\":", key);
+    const char *k = strstr(o, pat);
+    if (!k || (end && k > end)) return -1.0;
+    return strtod(k + strlen(pat), NULL);
+}
+
+/* `run --structure hybrid` end to end: the stats carry both parts and the
+ * cells phase, and --dump-tree writes the tree. */
+static void test_run_stats(void **state)
+{
+    (void)state;
+    char dir[128], vol_path[192], tf_path[192], stats[192], dump[192];
+    snprintf(dir, sizeof dir, "/tmp/essbench-test-hybrid-%ld", (long)getpid());
+    assert_int_equal(mkdir(dir, 0700), 0);
+    snprintf(vol_path, sizeof vol_path, "%s/v_40x36x44_uint8.raw", dir);
+    snprintf(tf_path, sizeof tf_path, "%s/t.tf", dir);
+    snprintf(stats, sizeof stats, "%s/s.json", dir);
+    snprintf(dump, sizeof dump, "%s/tree.csv", dir);
+    const uint64_t dims[3] = {40, 36, 44};
+    uint8_t *buf = make_voxels(dims, ESS_VOXEL_U8, PATTERN_SHELL, 3);
+    FILE *f = fopen(vol_path, "wb");
+    assert_non_null(f);
+    assert_int_equal(fwrite(buf, 1, 40 * 36 * 44, f), 40 * 36 * 44);
+    fclose(f);
+    f = fopen(tf_path, "w");
+    assert_non_null(f);
+    fputs("essbench-tf 1\n0 0 0 0 0\n100 0 0 0 0\n180 1 0.5 0.2 0.2\n255 1 1 1 0.4\n", f);
+    fclose(f);
+    const char *argv[] = {"run",     "--volume", vol_path, "--tf",    tf_path, "--structure", "hybrid", "--cell",
+                          "8",       "--backend", "omp",    "--size",  "32x24", "--frames",    "2",      "--stats",
+                          stats,     "--dump-tree", dump,   NULL};
+    assert_int_equal(ess_cmd_run(19, (char **)argv), 0);
+    char *js = slurp(stats);
+    assert_non_null(strstr(js, "\"structure\": \"hybrid\""));
+    assert_true(json_in(js, "tree", "nodes") >= 1.0);
+    assert_true(json_in(js, "tree", "leaves") >= 1.0);
+    assert_true(json_in(js, "grid", "cell_size") == 8.0);
+    assert_true(json_in(js, "grid", "cells") == 5.0 * 5.0 * 6.0);
+    const double on = json_in(js, "grid", "occupied_cells");
+    assert_true(on > 0.0 && on < 150.0);
+    assert_true(json_in(js, "phases_ms", "cells") >= 0.0);
+    assert_true(json_in(js, "phases_ms", "split") >= 0.0);
+    free(js);
+    char *csv = slurp(dump);
+    assert_non_null(strstr(csv, "id,parent,depth,leaf,x0,y0,z0,x1,y1,z1\n0,-1,0,"));
+    free(csv);
+    unlink(vol_path);
+    unlink(tf_path);
+    unlink(stats);
+    unlink(dump);
+    assert_int_equal(rmdir(dir), 0);
+    free(buf);
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_cells_brute_force),
+        cmocka_unit_test(test_tree_is_kd_shallow),
+        cmocka_unit_test(test_images_omp),
+        cmocka_unit_test(test_images_cuda),
+        cmocka_unit_test(test_skips_holes_in_leaves),
+        cmocka_unit_test(test_nothing_visible),
+        cmocka_unit_test(test_validation),
+        cmocka_unit_test(test_options),
+        cmocka_unit_test(test_run_stats),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}

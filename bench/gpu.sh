@@ -4,20 +4,29 @@
 #   (a) dense march (bench/dense_march.cu): every lattice sample of every ray
 #       through a whole 512^3 / 1024^3 uint8 volume with the production
 #       sampler: the hardware limit of the sample loop;
-#   (b) `essbench run --backend cuda`, naive and grid, both filters, 1024x1024,
-#       36 frames, on N-body 512^3 and 1024^3, Menger 729^3, shells 1024^3.
-# Prints a markdown table and appends it (card, date, commands) to
+#   (b) `essbench run --backend cuda`, every structure (naive, grid, the k-d
+#       trees, LBVH, hybrid), 1024x1024, 36 frames, on N-body 512^3 and
+#       1024^3, Menger 729^3, shells 1024^3: the hardware filter for all, the
+#       software filter for SW_STRUCTS. k-d trees and hybrids are built on the
+#       CPU (--build-backend omp, the paper's "CPU" columns: the CUDA backend
+#       has no builder for them), the rest on the GPU;
+#   (c) the LBVH build on the GPU (device phases, CUDA events) on N-body
+#       256^3..2048^3 and Menger 729^3, the best of LBVH_REPS runs.
+# Prints markdown tables and appends them (card, date, commands) to
 # OUTDIR/gpu-results.md, for bench/RESULTS.md; per-run stats under OUTDIR/work.
 #
 # Data sets are ids of datasets.txt (file, TF and the `essbench gen` line;
 # generated into DATA_DIR when missing).
 # Environment: SETS (default "nbody512 nbody1k menger729 shells1024"),
-# FILTERS ("hw sw"), STRUCTS ("naive grid"), FRAMES (36), SIZE (1024x1024),
-# STEP (the run default, 0.5), CELL (the run default, 16), DENSE (1: run (a)),
-# DENSE_SIZES ("512 1024"),
+# FILTERS ("hw sw"), STRUCTS ("naive grid kd-shallow kd-mls32 kd-mls128 lbvh
+# hybrid"), SW_STRUCTS (the structures also run with the sw filter, "naive
+# grid"; "all" for every one), FRAMES (36), SIZE (1024x1024), STEP (the run
+# default, 0.5), CELL (the run default, 16), DENSE (1: run (a)),
+# DENSE_SIZES ("512 1024"), LBVH_SETS ("nbody256 nbody512 nbody1k nbody2k
+# menger729"; empty: skip (c); nbody2k is an 8 GiB file), LBVH_REPS (3),
 # TUNE (1: also A/B the renderer's knobs ESSBENCH_CUDA_BLOCK and
-# ESSBENCH_CUDA_SMEM_TF on TUNE_SET, default the first set, 12 frames),
-# DATA_DIR (out/bench-data).
+# ESSBENCH_CUDA_SMEM_TF on TUNE_SET, default the first set, 12 frames, for
+# TUNE_STRUCTS, default "naive grid"), DATA_DIR (out/bench-data).
 set -euo pipefail
 OUTDIR=${1:-out/bench-gpu}
 BUILD=${BUILD:-build}
@@ -25,7 +34,10 @@ ESS=${ESSBENCH:-$BUILD/essbench}
 DATA=${DATA_DIR:-out/bench-data}
 SETS=${SETS:-nbody512 nbody1k menger729 shells1024}
 FILTERS=${FILTERS:-hw sw}
-STRUCTS=${STRUCTS:-naive grid}
+STRUCTS=${STRUCTS:-naive grid kd-shallow kd-mls32 kd-mls128 lbvh hybrid}
+SW_STRUCTS=${SW_STRUCTS:-naive grid}
+LBVH_SETS=${LBVH_SETS-nbody256 nbody512 nbody1k nbody2k menger729}
+LBVH_REPS=${LBVH_REPS:-3}
 FRAMES=${FRAMES:-36}
 SIZE=${SIZE:-1024x1024}
 DENSE=${DENSE:-1}
@@ -61,17 +73,48 @@ set_info() {
     fi
 }
 
-table="| data set | structure | filter | ms/frame | fps | samples/frame | Gsamples/s | classify ms | ranges ms | remap ms | fps vs naive |
-|---|---|---|---|---|---|---|---|---|---|---|"
+# Where a structure is built: k-d trees and hybrids on the CPU.
+build_backend() {
+    case $1 in
+        kd*|hybrid*) echo omp ;;
+        *) echo cuda ;;
+    esac
+}
+
+# The build's phases of a stats file as "name ms, ..." (empty for none).
+phases_of() {
+    awk '/"phases_ms": *\{ *\}/ { exit } /"phases_ms": *\{/ { on = 1; next } on && /\}/ { exit }
+         on { l = $0; gsub(/[" ,]/, "", l); split(l, a, ":"); printf "%s%s %.3f", (n++ ? ", " : ""), a[1], a[2] }' "$1"
+}
+
+# One phase of a stats file's build (empty when absent).
+phase_of() {
+    awk -v k="$2" '/"phases_ms": *\{ *\}/ { exit } /"phases_ms": *\{/ { on = 1; next } on && /\}/ { exit }
+         on { l = $0; gsub(/[" ,]/, "", l); split(l, a, ":"); if (a[1] == k) { print a[2]; exit } }' "$1"
+}
+
+in_list() {
+    local x
+    [ "$2" = all ] && return 0
+    for x in $2; do [ "$x" = "$1" ] && return 0; done
+    return 1
+}
+
+table="| data set | structure | built on | filter | ms/frame | fps | samples/frame | Gsamples/s | classify ms | build ms | build phases (ms) | nodes / cells | fps vs naive |
+|---|---|---|---|---|---|---|---|---|---|---|---|---|"
 cmds=""
 for set in $SETS; do
     set_info "$set"
     for f in $FILTERS; do
         naive_fps=
         for s in $STRUCTS; do
+            [ "$f" = sw ] && ! in_list "$s" "$SW_STRUCTS" && continue
             js="$WORK/$set-$s-$f.json"
-            cmd=("$ESS" run --backend cuda --filter "$f" --volume "$vol" --tf "$tf" --structure "$s"
-                 --size "$SIZE" --frames "$FRAMES" ${extra[@]+"${extra[@]}"} --stats "$js")
+            bb=$(build_backend "$s")
+            bopt=()
+            [ "$bb" = omp ] && bopt=(--build-backend omp)
+            cmd=("$ESS" run --backend cuda ${bopt[@]+"${bopt[@]}"} --filter "$f" --volume "$vol" --tf "$tf"
+                 --structure "$s" --size "$SIZE" --frames "$FRAMES" ${extra[@]+"${extra[@]}"} --stats "$js")
             echo "+ ${cmd[*]}"
             "${cmd[@]}"
             cmds="$cmds
@@ -80,20 +123,65 @@ for set in $SETS; do
             fps=$($field "$js" fps_mean)
             spf=$($field "$js" samples_per_frame)
             cls=$($field "$js" classify_ms)
-            rng=$(grep -m1 '"ranges":' "$js" | sed 's/.*: *//; s/,$//' || true)
-            rmp=$(grep -m1 '"remap":' "$js" | sed 's/.*: *//; s/,$//' || true)
+            bms=$($field "$js" total_ms)
+            phs=$(phases_of "$js")
+            nodes=$($field "$js" nodes 2>/dev/null || true)
+            [ -z "$nodes" ] && nodes=$($field "$js" cells 2>/dev/null || true)
             [ "$s" = naive ] && naive_fps=$fps
-            row=$(awk -v name="$name" -v s="$s" -v f="$f" -v ms="$ms" -v fps="$fps" -v spf="$spf" \
-                -v cls="$cls" -v rng="${rng:-}" -v rmp="${rmp:-}" -v nf="${naive_fps:-}" 'BEGIN {
-                    printf "| %s | %s | %s | %.2f | %.1f | %.3g | %.1f | %.3f | %s | %s | %s |", name, s, f, ms, fps, spf,
-                        spf / (ms / 1000) / 1e9, cls, rng == "" ? "-" : sprintf("%.3f", rng),
-                        rmp == "" ? "-" : sprintf("%.3f", rmp), nf == "" ? "-" : sprintf("%.2fx", fps / nf) }')
+            row=$(awk -v name="$name" -v s="$s" -v bb="$bb" -v f="$f" -v ms="$ms" -v fps="$fps" -v spf="$spf" \
+                -v cls="$cls" -v bms="$bms" -v phs="${phs:--}" -v nodes="${nodes:--}" -v nf="${naive_fps:-}" 'BEGIN {
+                    printf "| %s | %s | %s | %s | %.2f | %.1f | %.3g | %.1f | %.3f | %.2f | %s | %s | %s |", name, s, bb, f,
+                        ms, fps, spf, spf / (ms / 1000) / 1e9, cls, bms, phs, nodes,
+                        nf == "" ? "-" : sprintf("%.2fx", fps / nf) }')
             table="$table
 $row"
             echo "ROW $row"
         done
     done
 done
+
+# (c) The LBVH build on the GPU. Device ms: the sum of the event-timed
+# phases (classify .. layout), the best of LBVH_REPS runs; download (the
+# node array to the host) and the build's wall time are shown beside it.
+# CUDA_MODULE_LOADING=EAGER loads every kernel at context creation, so no
+# phase waits for a module to load on its first launch.
+lbvh_table=""
+lbvh_cmds=""
+if [ -n "$LBVH_SETS" ]; then
+    lbvh_table="| data set | leaves (non-empty 8^3 bricks) | nodes | height | device ms | classify | compact | morton | sort | hierarchy | boxes | layout | download ms | build wall ms |
+|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+    for set in $LBVH_SETS; do
+        set_info "$set"
+        best=""
+        for r in $(seq 1 "$LBVH_REPS"); do
+            js="$WORK/lbvh-$set-$r.json"
+            cmd=("$ESS" run --backend cuda --volume "$vol" --tf "$tf" --structure lbvh --size 64x64 --frames 1
+                 --stats "$js")
+            echo "+ CUDA_MODULE_LOADING=EAGER ${cmd[*]}"
+            CUDA_MODULE_LOADING=EAGER "${cmd[@]}"
+            [ "$r" = 1 ] && lbvh_cmds="$lbvh_cmds
+    CUDA_MODULE_LOADING=EAGER ${cmd[*]}"
+            dev=0
+            for p in classify compact morton sort hierarchy boxes layout; do
+                v=$(phase_of "$js" "$p")
+                dev=$(awk -v a="$dev" -v b="${v:-0}" 'BEGIN { printf "%.6f", a + b }')
+            done
+            if [ -z "$best" ] || awk -v a="$dev" -v b="$bestdev" 'BEGIN { exit !(a < b) }'; then
+                best=$js
+                bestdev=$dev
+            fi
+        done
+        row="| $name | $($field "$best" leaves) | $($field "$best" nodes) | $($field "$best" height) | $(printf %.3f "$bestdev")"
+        for p in classify compact morton sort hierarchy boxes layout download; do
+            v=$(phase_of "$best" "$p")
+            row="$row | $( [ -n "$v" ] && printf %.3f "$v" || echo -)"
+        done
+        row="$row | $(printf %.2f "$($field "$best" total_ms)") |"
+        lbvh_table="$lbvh_table
+$row"
+        echo "LBVH $row"
+    done
+fi
 
 dense_table=""
 if [ "$DENSE" = 1 ]; then
@@ -123,12 +211,15 @@ if [ "${TUNE:-0}" = 1 ]; then
     tvol=$vol ttf=$tf
     tune_table="| $set1 | structure | filter | block | smem TF | ms/frame |
 |---|---|---|---|---|---|"
-    for s in $STRUCTS; do
+    for s in ${TUNE_STRUCTS:-naive grid}; do
+        tbopt=()
+        [ "$(build_backend "$s")" = omp ] && tbopt=(--build-backend omp)
         for f in $FILTERS; do
             for blk in 128 256; do
                 for stf in 0 1; do
                     js="$WORK/tune-$s-$f-$blk-$stf.json"
-                    ESSBENCH_CUDA_BLOCK=$blk ESSBENCH_CUDA_SMEM_TF=$stf "$ESS" run --backend cuda --filter "$f" \
+                    ESSBENCH_CUDA_BLOCK=$blk ESSBENCH_CUDA_SMEM_TF=$stf "$ESS" run --backend cuda \
+                        ${tbopt[@]+"${tbopt[@]}"} --filter "$f" \
                         --volume "$tvol" --tf "$ttf" --structure "$s" --size "$SIZE" --frames 12 \
                         ${extra[@]+"${extra[@]}"} --stats "$js" >/dev/null
                     tune_table="$tune_table
@@ -143,12 +234,14 @@ echo
 [ -n "$dense_table" ] && { echo "$dense_table"; echo; }
 [ -n "$tune_table" ] && { echo "$tune_table"; echo; }
 echo "$table"
+[ -n "$lbvh_table" ] && { echo; echo "$lbvh_table"; }
 {
     echo
     echo "### GPU render, $(date -u +%Y-%m-%d), $card"
     echo
     echo "Command: \`bench/gpu.sh\` (SIZE=$SIZE FRAMES=$FRAMES${STEP:+ STEP=$STEP}${CELL:+ CELL=$CELL}; step and cell otherwise the \`essbench run\` defaults)."
     echo "Data sets: datasets.txt ids $SETS (generated by \`essbench gen\`), each with its TF from datasets.txt."
+    echo "k-d trees and hybrids built on the CPU of the same machine (\`--build-backend omp\`, all cores), the rest on the GPU; build ms = the build's total_ms (for CPU builds including the upload to the GPU); sw filter only for: $SW_STRUCTS."
     if [ -n "$dense_table" ]; then
         echo
         echo "Dense march (\`build/dense_march N $SIZE $FRAMES FILTER ${STEP:-0.5} MODE\`, bench/dense_march.cu):"
@@ -163,9 +256,16 @@ echo "$table"
     fi
     echo
     echo "$table"
+    if [ -n "$lbvh_table" ]; then
+        echo
+        echo "LBVH build on the GPU (brick 8; device ms = the event-timed phases classify..layout, best of $LBVH_REPS runs; download = the node array to the host; wall = the build's total_ms). Targets (issue 5, H100): N-body 1024^3 <= 3 ms, 2048^3 <= 20 ms; the paper: 16 ms for 2048^3 on a Titan V."
+        echo
+        echo "$lbvh_table"
+    fi
     echo
     echo "Runs:"
     echo
     echo "$cmds"
+    [ -n "$lbvh_cmds" ] && echo "$lbvh_cmds"
 } >>"$RESULTS"
 echo "appended to $RESULTS"

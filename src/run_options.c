@@ -20,8 +20,8 @@ static const char *const help =
     "\n" ESS_INPUT_HELP
     "structure and backend:\n"
     "  --structure S      naive | grid | kd-shallow | kd-mls32 | kd-mls128 | kd | lbvh\n"
-    "                     (default grid); --list-structures lists them\n"
-    "  --cell C           grid macro-cell edge in voxels (default 16)\n"
+    "                     | hybrid (default grid); --list-structures lists them\n"
+    "  --cell C           macro-cell edge in voxels of grid and hybrid (default 16)\n"
     "  --halt H           k-d trees: shallow (leaf below 10% of the root's volume)\n"
     "                     or deep (leaf at <= 8^3 voxels); default: the structure's\n"
     "  --mls M            k-d trees: max leaf size, a leaf the cost function makes\n"

@@ -57,6 +57,7 @@ static void cuda_destroy(void *ctx)
     ess_cuda_free_render(c);
     ess_cuda_free_classify(c);
     ess_cuda_free_grid(c);
+    ess_cuda_free_lbvh(c);
     ess_cuda_free_tf(c);
     ess_cuda_free_volume(c);
     if (c->ev0) cudaEventDestroy(c->ev0);
@@ -110,6 +111,35 @@ static ess_status cuda_create(const ess_backend_config *cfg, void **ctx, ess_dev
     return ESS_OK;
 }
 
+/* build(): what each structure is built by. k-d trees and hybrids have no
+ * CUDA builder yet; the paper builds them on the CPU and renders them on the
+ * GPU, which --build-backend omp does. */
+static ess_status cuda_build(void *ctx, const ess_build_params *params, ess_accel *out, ess_phases *ph,
+                             ess_error *err)
+{
+    ess_cuda_ctx *c = (ess_cuda_ctx *)ctx;
+    ess_status st = ess_cuda_enter(c, err);
+    if (st) return st;
+    memset(out, 0, sizeof *out);
+    out->kind = params->kind;
+    switch (params->kind) {
+    case ESS_STRUCT_NAIVE: return ESS_OK;
+    case ESS_STRUCT_GRID: break;
+    case ESS_STRUCT_LBVH: break;
+    case ESS_STRUCT_KD:
+        return ess_fail(err, ESS_E_USAGE,
+                        "cuda: k-d trees have no CUDA builder yet; build this structure with --build-backend omp");
+    case ESS_STRUCT_HYBRID:
+        return ess_fail(err, ESS_E_USAGE,
+                        "cuda: hybrid grids have no CUDA builder yet; build this structure with --build-backend omp");
+    default: return ess_fail(err, ESS_E_USAGE, "cuda: unknown structure kind %d", (int)params->kind);
+    }
+    if (!c->vol || !c->have_tf)
+        return ess_fail(err, ESS_E_INTERNAL, "cuda build: called before load_volume/set_tf");
+    if (params->kind == ESS_STRUCT_LBVH) return ess_cuda_lbvh_build(c, params, &out->tree, ph, err);
+    return ess_cuda_grid_build(c, params, out, ph, err);
+}
+
 extern "C" __attribute__((visibility("default"))) const ess_backend_v1 essbench_backend_v1 = {
     ESS_BACKEND_ABI_VERSION, /* abi_version */
     sizeof(ess_backend_v1),  /* struct_size */
@@ -120,7 +150,7 @@ extern "C" __attribute__((visibility("default"))) const ess_backend_v1 essbench_
     ess_cuda_load_volume,
     ess_cuda_set_tf,
     ess_cuda_classify,
-    ess_cuda_build,
+    cuda_build,
     ess_cuda_use_accel,
     ess_cuda_render,
 };

@@ -45,6 +45,25 @@ typedef struct ess_cuda_grid {
     const float *host_range;
 } ess_cuda_grid;
 
+/* The LBVH built here (lbvh.cu): the node array stays on the device for the
+ * renderer, the scratch of the build is kept for the next build. */
+#define ESS_CUDA_LBVH_EVENTS 16
+typedef struct ess_cuda_lbvh {
+    uint8_t *d_flags;          /* one byte per brick */
+    size_t flags_cap;
+    void *d_scratch;           /* keys, inner nodes, parents, chains, CUB temp */
+    size_t scratch_cap;
+    ess_node *d_nodes;         /* the tree in the common format */
+    size_t nodes_cap;          /* bytes allocated */
+    uint32_t count;            /* nodes of the last build */
+    int height_bound;          /* the tree's height is at most this */
+    int valid;                 /* d_nodes holds the last build for the loaded volume */
+    /* What build() last gave the caller: use_accel recognises it by these. */
+    const ess_node *host_nodes;
+    ess_node first, last;
+    cudaEvent_t ev[ESS_CUDA_LBVH_EVENTS]; /* phase boundaries */
+} ess_cuda_lbvh;
+
 typedef struct ess_cuda_ctx {
     int device;
     ess_filter filter;
@@ -90,6 +109,17 @@ typedef struct ess_cuda_ctx {
     uint32_t use_cell, use_cells[3];
     uint8_t *d_foreign;
     uint64_t foreign_cap;
+
+    /* Trees: ours (built here) and the one render traverses (KD, LBVH,
+     * HYBRID): d_use_nodes is lbvh.d_nodes or d_tree_foreign, NULL for an
+     * empty tree; use_stack is the traversal stack the tree's height needs. */
+    ess_cuda_lbvh lbvh;
+    ess_node *d_tree_foreign;
+    size_t tree_foreign_cap;   /* nodes */
+    const ess_node *d_use_nodes;
+    uint32_t use_node_count;
+    int use_stack;
+    int use_stale;             /* the tree in use was rebuilt: use_accel again */
 
     /* Scratch. */
     float4 *d_image;
@@ -194,9 +224,16 @@ void ess_cuda_free_tf(ess_cuda_ctx *c);
 ess_status ess_cuda_classify(void *ctx, uint8_t *mask, ess_classify_result *res, ess_phases *ph,
                              ess_error *err);
 void ess_cuda_free_classify(ess_cuda_ctx *c);
-ess_status ess_cuda_build(void *ctx, const ess_build_params *params, ess_accel *out,
-                          ess_phases *ph, ess_error *err);
+/* The 27-neighbourhood classification with one flag byte per brick of edge
+ * B (x fastest, clipped at the far faces) set where the brick holds an
+ * occupied region; d_flags must be zero. Asynchronous on the stream. */
+ess_status ess_cuda_classify_bricks(ess_cuda_ctx *c, uint32_t B, uint8_t *d_flags, ess_error *err);
+ess_status ess_cuda_grid_build(ess_cuda_ctx *c, const ess_build_params *params, ess_accel *out,
+                               ess_phases *ph, ess_error *err);
 void ess_cuda_free_grid(ess_cuda_ctx *c);
+ess_status ess_cuda_lbvh_build(ess_cuda_ctx *c, const ess_build_params *params, ess_hierarchy *tree,
+                               ess_phases *ph, ess_error *err);
+void ess_cuda_free_lbvh(ess_cuda_ctx *c);
 ess_status ess_cuda_use_accel(void *ctx, const ess_accel *accel, ess_phases *ph, ess_error *err);
 ess_status ess_cuda_render(void *ctx, const ess_camera *cam, const ess_render_params *rp,
                            float *rgba, ess_frame_result *res, ess_error *err);

@@ -9,7 +9,14 @@
  * registers, so a voxel costs one global load (plus halo) instead of 27.
  * A warp is one row of 32 voxels: its ballot is directly the 32-bit word of
  * the (optional) bit mask, its popcount the occupied count, and its four
- * byte lanes the four 8^3 bricks the row crosses. */
+ * byte lanes the four 8^3 bricks the row crosses.
+ *
+ * The same pass can also vote per brick of any edge B (the LBVH's leaves,
+ * lbvh.cu; the OpenMP backend's omp_classify_bricks): each thread ORs the
+ * occupancy of its voxels over the planes of one brick layer and, at the
+ * layer's last plane (or the z-run's), sets the byte of each brick it found
+ * occupied. Plain stores of 1 (many writers, one value), so no atomics; a
+ * brick gets at most one store per row of voxels per layer. */
 #include <stdlib.h>
 #include <string.h>
 
@@ -30,7 +37,17 @@ struct classify_args {
     uint32_t *maskbits;          /* NULL: no mask */
     uint32_t words_per_row;
     unsigned long long *counters; /* [0] occupied voxels, [1] non-empty bricks */
+    uint8_t *bflags;             /* FLAGS kernels: a byte per brick of edge bB */
+    int bB, nbx, nby;            /* brick edge, bricks along x and y */
 };
+
+/* The last plane of the brick layer holding plane z, within the z-run
+ * ending before z1. */
+__device__ __forceinline__ int brick_layer_end(int z, int B, int z1)
+{
+    long long e = ((long long)(z / B) + 1) * B - 1;
+    return e < z1 - 1 ? (int)e : z1 - 1;
+}
 
 /* The range test. For uint8 the 256 possible ends are looked up in shared
  * tables made with the same float arithmetic as ess_tf_range_visible, so the
@@ -69,7 +86,7 @@ template <> struct range_test<unsigned char> {
     }
 };
 
-template <typename T, class R>
+template <typename T, class R, bool FLAGS>
 __global__ void __launch_bounds__(CL_THREADS) classify_kernel(R rd, classify_args a)
 {
     __shared__ T tile[2][CL_TY + 2][CL_TX + 2];
@@ -109,6 +126,9 @@ __global__ void __launch_bounds__(CL_THREADS) classify_kernel(R rd, classify_arg
     T pn = T(0), px = T(0), qn = T(0), qx = T(0);   /* in-plane min/max of planes z-1, z */
     unsigned long long occupied = 0;
     unsigned warp_bricks = 0u, block_bricks = 0u;
+    /* FLAGS: this voxel's brick column and the pending vote of its layer */
+    const int fbx = FLAGS ? x / max(a.bB, 1) : 0, fby = FLAGS ? y / max(a.bB, 1) : 0;
+    int fend = FLAGS ? brick_layer_end(z0, a.bB, z1) : 0, pend = 0;
     for (int zi = z0 - 1, plane = 0; zi <= z1; zi++, plane++) {
         const int b = plane & 1;
         const typename R::plane_t pl = rd.plane(min(max(zi, 0), a.dz - 1));
@@ -133,6 +153,15 @@ __global__ void __launch_bounds__(CL_THREADS) classify_kernel(R rd, classify_arg
             T mn = ess_vmin<T>(ess_vmin<T>(pn, qn), cn);
             T mx = ess_vmax<T>(ess_vmax<T>(px, qx), cx);
             int occ = inside && test(a, mn, mx);
+            if constexpr (FLAGS) {
+                pend |= occ;
+                if (z == fend) {
+                    if (pend)
+                        a.bflags[((size_t)(z / a.bB) * (size_t)a.nby + (size_t)fby) * (size_t)a.nbx + (size_t)fbx] = 1;
+                    pend = 0;
+                    fend = brick_layer_end(z + 1, a.bB, z1);
+                }
+            }
             unsigned bal = __ballot_sync(0xffffffffu, occ);
             if (lane == 0) {
                 occupied += (unsigned long long)__popc(bal);
@@ -179,6 +208,7 @@ __global__ void __launch_bounds__(CL_THREADS) classify_kernel(R rd, classify_arg
 #define C8_LOADS ((CL_TY + 2) * C8_SRC)
 #define C8_PER_THREAD ((C8_LOADS + CL_THREADS - 1) / CL_THREADS)
 
+template <bool FLAGS>
 __global__ void __launch_bounds__(CL_THREADS) classify_u8_kernel(const uint8_t *lin, uint32_t pitch, classify_args a)
 {
     __shared__ __align__(16) uint32_t tile[2][CL_TY + 2][C8_WORDS];
@@ -231,6 +261,9 @@ __global__ void __launch_bounds__(CL_THREADS) classify_u8_kernel(const uint8_t *
     uint32_t pA = 0, pB = 0, PA = 0, PB = 0, qA = 0, qB = 0, QA = 0, QB = 0; /* min (lower) / max (upper) */
     unsigned long long occupied = 0;
     unsigned warp_bricks = 0u, block_bricks = 0u;
+    /* FLAGS: the pending votes of this thread's four voxels in their layer */
+    int fend = FLAGS ? brick_layer_end(z0, a.bB, z1) : 0;
+    unsigned pend = 0u;
     const size_t plane_bytes = (size_t)a.dy * pitch;
     for (int zi = z0 - 1, plane = 0; zi <= z1; zi++, plane++) {
         const int b = plane & 1;
@@ -283,6 +316,23 @@ __global__ void __launch_bounds__(CL_THREADS) classify_u8_kernel(const uint8_t *
                 nib &= valid;
                 occupied += (unsigned long long)__popc(nib);
             }
+            if constexpr (FLAGS) {
+                pend |= nib;
+                if (z == fend) {
+                    if (pend) {
+                        uint8_t *row = a.bflags + ((size_t)(z / a.bB) * (size_t)a.nby + (size_t)(y / a.bB)) * (size_t)a.nbx;
+                        int last = -1;
+                        for (int i = 0; i < 4; i++)
+                            if ((pend >> i) & 1u) {
+                                const int bx = (xv + i) / a.bB;
+                                if (bx != last) row[bx] = 1;
+                                last = bx;
+                            }
+                    }
+                    pend = 0u;
+                    fend = brick_layer_end(z + 1, a.bB, z1);
+                }
+            }
             unsigned bal = __ballot_sync(0xffffffffu, nib != 0u);
             warp_bricks |= (bal | (bal >> 1)) & 0x55555555u;   /* brick k = lanes 2k, 2k+1 */
             if (a.maskbits) {
@@ -314,7 +364,7 @@ __global__ void __launch_bounds__(CL_THREADS) classify_u8_kernel(const uint8_t *
     if (tid == 0 && block_bricks) atomicAdd(&a.counters[1], (unsigned long long)block_bricks);
 }
 
-template <typename T>
+template <typename T, bool FLAGS>
 static ess_status launch_classify(ess_cuda_ctx *c, const classify_args &a, ess_error *err)
 {
     dim3 block(CL_TX, CL_TY, 1);
@@ -322,13 +372,13 @@ static ess_status launch_classify(ess_cuda_ctx *c, const classify_args &a, ess_e
               (unsigned)((a.dz + CL_ZR - 1) / CL_ZR));
     if (c->d_linear && sizeof(T) == 1 && c->classify_packed) {
         dim3 g8((unsigned)((a.dx + C8_W - 1) / C8_W), grid.y, grid.z);
-        classify_u8_kernel<<<g8, block, 0, c->stream>>>((const uint8_t *)c->d_linear, c->lin_pitch, a);
+        classify_u8_kernel<FLAGS><<<g8, block, 0, c->stream>>>((const uint8_t *)c->d_linear, c->lin_pitch, a);
     } else if (c->d_linear) {
         ess_linear_reader<T> rd = {(const T *)c->d_linear, (int)c->lin_pitch, a.dy};
-        classify_kernel<T, ess_linear_reader<T>><<<grid, block, 0, c->stream>>>(rd, a);
+        classify_kernel<T, ess_linear_reader<T>, FLAGS><<<grid, block, 0, c->stream>>>(rd, a);
     } else {
         ess_texture_reader<T> rd = {c->tex_point};
-        classify_kernel<T, ess_texture_reader<T>><<<grid, block, 0, c->stream>>>(rd, a);
+        classify_kernel<T, ess_texture_reader<T>, FLAGS><<<grid, block, 0, c->stream>>>(rd, a);
     }
     ESS_CU_LAUNCH(err, "classify kernel");
     return ESS_OK;
@@ -339,6 +389,36 @@ void ess_cuda_free_classify(ess_cuda_ctx *c)
     if (c->d_maskbits) cudaFree(c->d_maskbits);
     c->d_maskbits = NULL;
     c->maskbits_cap = 0;
+}
+
+ess_status ess_cuda_classify_bricks(ess_cuda_ctx *c, uint32_t B, uint8_t *d_flags, ess_error *err)
+{
+    if (!c->vol || !c->have_tf)
+        return ess_fail(err, ESS_E_INTERNAL, "cuda classify: called before load_volume/set_tf");
+    if (B < 1 || B > (1u << 30)) return ess_fail(err, ESS_E_INTERNAL, "cuda classify: brick size %u", B);
+    classify_args a;
+    a.dx = c->dims[0];
+    a.dy = c->dims[1];
+    a.dz = c->dims[2];
+    a.lut = c->lut;
+    a.prefix = c->d_prefix;
+    a.counters = c->d_counters;
+    a.words_per_row = (uint32_t)((a.dx + 31) / 32);
+    a.maskbits = NULL;
+    a.bflags = d_flags;
+    a.bB = (int)B;
+    a.nbx = (int)(((int64_t)a.dx + B - 1) / B);
+    a.nby = (int)(((int64_t)a.dy + B - 1) / B);
+    if ((a.dy + CL_TY - 1) / CL_TY > 65535 || (a.dz + CL_ZR - 1) / CL_ZR > 65535)
+        return ess_fail(err, ESS_E_BACKEND, "cuda classify: volume too tall for the launch grid");
+    ESS_CU(err, cudaMemsetAsync(c->d_counters, 0, 2 * sizeof(unsigned long long), c->stream),
+           "cudaMemsetAsync(classify counters)");
+    switch (c->dtype) {
+    case ESS_VOXEL_U8: return launch_classify<unsigned char, true>(c, a, err);
+    case ESS_VOXEL_U16: return launch_classify<unsigned short, true>(c, a, err);
+    case ESS_VOXEL_I16: return launch_classify<short, true>(c, a, err);
+    default: return launch_classify<float, true>(c, a, err);
+    }
 }
 
 ess_status ess_cuda_classify(void *ctx, uint8_t *mask, ess_classify_result *res, ess_phases *ph,
@@ -359,6 +439,9 @@ ess_status ess_cuda_classify(void *ctx, uint8_t *mask, ess_classify_result *res,
     a.counters = c->d_counters;
     a.words_per_row = (uint32_t)((a.dx + 31) / 32);
     a.maskbits = NULL;
+    a.bflags = NULL;
+    a.bB = 1;
+    a.nbx = a.nby = 0;
     size_t words = (size_t)a.words_per_row * (size_t)a.dy * (size_t)a.dz;
     if (mask) {
         st = ess_cuda_reserve((void **)&c->d_maskbits, &c->maskbits_cap, words * sizeof(uint32_t),
@@ -373,10 +456,10 @@ ess_status ess_cuda_classify(void *ctx, uint8_t *mask, ess_classify_result *res,
            "cudaMemsetAsync(classify counters)");
     ESS_CU(err, cudaEventRecord(c->ev0, c->stream), "cudaEventRecord(classify start)");
     switch (c->dtype) {
-    case ESS_VOXEL_U8: st = launch_classify<unsigned char>(c, a, err); break;
-    case ESS_VOXEL_U16: st = launch_classify<unsigned short>(c, a, err); break;
-    case ESS_VOXEL_I16: st = launch_classify<short>(c, a, err); break;
-    default: st = launch_classify<float>(c, a, err); break;
+    case ESS_VOXEL_U8: st = launch_classify<unsigned char, false>(c, a, err); break;
+    case ESS_VOXEL_U16: st = launch_classify<unsigned short, false>(c, a, err); break;
+    case ESS_VOXEL_I16: st = launch_classify<short, false>(c, a, err); break;
+    default: st = launch_classify<float, false>(c, a, err); break;
     }
     if (st) return st;
     ESS_CU(err, cudaEventRecord(c->ev1, c->stream), "cudaEventRecord(classify end)");

@@ -168,20 +168,11 @@ static ess_status remap(ess_cuda_ctx *c, ess_phases *ph, ess_error *err)
     return ESS_OK;
 }
 
-ess_status ess_cuda_build(void *ctx, const ess_build_params *params, ess_accel *out, ess_phases *ph,
-                          ess_error *err)
+/* build() of a grid (the dispatch is in backend.cu). */
+ess_status ess_cuda_grid_build(ess_cuda_ctx *c, const ess_build_params *params, ess_accel *out, ess_phases *ph,
+                               ess_error *err)
 {
-    ess_cuda_ctx *c = (ess_cuda_ctx *)ctx;
-    ess_status st = ess_cuda_enter(c, err);
-    if (st) return st;
-    memset(out, 0, sizeof *out);
-    out->kind = params->kind;
-    if (params->kind == ESS_STRUCT_NAIVE) return ESS_OK;
-    if (params->kind != ESS_STRUCT_GRID)
-        return ess_fail(err, ESS_E_USAGE,
-                        "cuda: this structure is not implemented yet (naive and grid are)");
-    if (!c->vol || !c->have_tf)
-        return ess_fail(err, ESS_E_INTERNAL, "cuda build: called before load_volume/set_tf");
+    ess_status st;
     uint32_t C = params->cell;
     if (C == 0) return ess_fail(err, ESS_E_USAGE, "cuda build: grid cell size 0");
 

@@ -1,6 +1,9 @@
-/* use_accel and render: one thread per pixel, naive or grid traversal over
- * the shared helpers of render.cuh, one kernel per (sampler, traversal, TF
- * source).
+/* use_accel and render: one thread per pixel, one kernel per (sampler,
+ * traversal, TF source). The traversals, one routine each: naive (the whole
+ * ray), grid (the DDA, render.cuh), tree (k-d trees and LBVH: the hierarchy
+ * traversal of tree.cuh, marching each leaf) and hybrid (the same traversal,
+ * walking the grid cells inside each leaf). Trees come in two stack sizes,
+ * 64 and 256 entries, picked by use_accel from the tree's height.
  *
  * A block is 16 pixels wide and 4*W tall (W = block threads / 64), each
  * warp an 8x4 tile: rays of a warp stay close, so they fetch neighbouring
@@ -19,6 +22,7 @@
 
 #include "backend.cuh"
 #include "render.cuh"
+#include "tree.cuh"
 
 #define RD_BX 16
 #define RD_MAX_THREADS 256
@@ -26,12 +30,17 @@
 struct render_args {
     ess_camera cam;
     ess_cuda_march m;
-    ess_cuda_grid_view g;
+    ess_cuda_grid_view g;      /* GRID, HYBRID */
+    const ess_node *nodes;     /* TREE, HYBRID; NULL: the empty tree */
     float4 *out;
     unsigned long long *samples;
 };
 
-template <class S, bool GRID, bool SMEM_TF>
+/* Traversals (a kernel's TRAV); trees with their stack size. */
+enum { TRAV_NAIVE, TRAV_GRID, TRAV_TREE64, TRAV_TREE256, TRAV_HYBRID64, TRAV_HYBRID256 };
+#define TRAV_STACK(T) ((T) == TRAV_TREE64 || (T) == TRAV_HYBRID64 ? 64 : 256)
+
+template <class S, int TRAV, bool SMEM_TF>
 __global__ void __launch_bounds__(RD_MAX_THREADS, 4) render_kernel(S sample, render_args a)
 {
     extern __shared__ float2 tf_pairs[];
@@ -53,10 +62,25 @@ __global__ void __launch_bounds__(RD_MAX_THREADS, 4) render_kernel(S sample, ren
         const float lo[3] = {0.0f, 0.0f, 0.0f};
         float t0, t1;
         if (ess_ray_box(&r, lo, a.cam.dims, &t0, &t1)) {
-            if (GRID)
+            if constexpr (TRAV == TRAV_GRID) {
                 ess_cuda_march_grid(sample, tf, a.m, a.g, r, t0, t1, acc, n);
-            else
+            } else if constexpr (TRAV == TRAV_TREE64 || TRAV == TRAV_TREE256) {
+                auto leaf = [&](float, float, float, int32_t k0, int32_t k1) -> int {
+                    return ess_cuda_march_range(sample, tf, a.m, r, t0, k0, k1, acc, n);
+                };
+                ess_cuda_trace_tree<TRAV_STACK(TRAV)>(a.nodes, r, t0, t1, a.m.dt, leaf);
+            } else if constexpr (TRAV == TRAV_HYBRID64 || TRAV == TRAV_HYBRID256) {
+                /* the cells inside the leaf's widened interval, clipped to
+                 * the volume's (render.c's trace_tree with a grid) */
+                auto leaf = [&](float ta, float tb, float eps, int32_t k0, int32_t k1) -> int {
+                    const float ea = __fsub_rn(ta, eps), eb = __fadd_rn(tb, eps);
+                    return ess_cuda_walk_cells(sample, tf, a.m, a.g, r, t0, ea > t0 ? ea : t0, eb < t1 ? eb : t1, k0,
+                                               k1, acc, n);
+                };
+                ess_cuda_trace_tree<TRAV_STACK(TRAV)>(a.nodes, r, t0, t1, a.m.dt, leaf);
+            } else {
                 ess_cuda_march_range(sample, tf, a.m, r, t0, 0, ess_lattice_first(t1, t0, a.m.dt), acc, n);
+            }
         }
         a.out[(size_t)py * a.cam.width + px] = make_float4(acc.r, acc.g, acc.b, acc.a);
     }
@@ -66,20 +90,28 @@ __global__ void __launch_bounds__(RD_MAX_THREADS, 4) render_kernel(S sample, ren
     if (lane == 0 && s) atomicAdd(a.samples, s);
 }
 
-template <class S>
-static void launch_render(ess_cuda_ctx *c, const S &s, const render_args &a, bool grid)
+template <class S, int TRAV>
+static void launch_trav(ess_cuda_ctx *c, const S &s, const render_args &a)
 {
     unsigned threads = c->render_block;
     unsigned rows = threads / 16u;
     dim3 blocks((a.cam.width + RD_BX - 1) / RD_BX, (a.cam.height + rows - 1) / rows, 1);
     bool smem = c->smem_tf && a.m.lut.entries <= ESS_TF_SHARED_MAX_ENTRIES;
     size_t shm = smem ? (size_t)(a.m.lut.entries - 1u) * sizeof(float2) : 0;
-    if (grid) {
-        if (smem) render_kernel<S, true, true><<<blocks, threads, shm, c->stream>>>(s, a);
-        else render_kernel<S, true, false><<<blocks, threads, 0, c->stream>>>(s, a);
-    } else {
-        if (smem) render_kernel<S, false, true><<<blocks, threads, shm, c->stream>>>(s, a);
-        else render_kernel<S, false, false><<<blocks, threads, 0, c->stream>>>(s, a);
+    if (smem) render_kernel<S, TRAV, true><<<blocks, threads, shm, c->stream>>>(s, a);
+    else render_kernel<S, TRAV, false><<<blocks, threads, 0, c->stream>>>(s, a);
+}
+
+template <class S>
+static void launch_render(ess_cuda_ctx *c, const S &s, const render_args &a, int trav)
+{
+    switch (trav) {
+    case TRAV_GRID: launch_trav<S, TRAV_GRID>(c, s, a); break;
+    case TRAV_TREE64: launch_trav<S, TRAV_TREE64>(c, s, a); break;
+    case TRAV_TREE256: launch_trav<S, TRAV_TREE256>(c, s, a); break;
+    case TRAV_HYBRID64: launch_trav<S, TRAV_HYBRID64>(c, s, a); break;
+    case TRAV_HYBRID256: launch_trav<S, TRAV_HYBRID256>(c, s, a); break;
+    default: launch_trav<S, TRAV_NAIVE>(c, s, a); break;
     }
 }
 
@@ -90,6 +122,11 @@ void ess_cuda_free_render(ess_cuda_ctx *c)
     c->image_cap = 0;
     if (c->d_counters) cudaFree(c->d_counters);
     c->d_counters = NULL;
+    if (c->d_tree_foreign) cudaFree(c->d_tree_foreign);
+    c->d_tree_foreign = NULL;
+    c->tree_foreign_cap = 0;
+    c->d_use_nodes = NULL;
+    c->use_node_count = 0;
 }
 
 static const char *kind_name(ess_structure_kind k)
@@ -104,22 +141,10 @@ static const char *kind_name(ess_structure_kind k)
     }
 }
 
-ess_status ess_cuda_use_accel(void *ctx, const ess_accel *accel, ess_phases *ph, ess_error *err)
+/* The grid's flags (of a GRID or HYBRID accel) on the device: ours as they
+ * are, a foreign grid's uploaded ("upload" phase). */
+static ess_status use_grid(ess_cuda_ctx *c, const ess_grid *g, ess_phases *ph, ess_error *err)
 {
-    ess_cuda_ctx *c = (ess_cuda_ctx *)ctx;
-    ess_status st = ess_cuda_enter(c, err);
-    if (st) return st;
-    if (!accel || accel->kind == ESS_STRUCT_NAIVE) {
-        c->use_kind = ESS_STRUCT_NAIVE;
-        c->d_use_visible = NULL;
-        return ESS_OK;
-    }
-    if (accel->kind != ESS_STRUCT_GRID)
-        return ess_fail(err, ESS_E_USAGE,
-                        "cuda: cannot render a %s structure yet (naive and grid are)",
-                        kind_name(accel->kind));
-    if (!c->vol) return ess_fail(err, ESS_E_INTERNAL, "cuda use_accel: called before load_volume");
-    const ess_grid *g = &accel->grid;
     if (g->cell == 0 || !g->visible)
         return ess_fail(err, ESS_E_INTERNAL, "cuda use_accel: grid without cells or flags");
     for (int a = 0; a < 3; a++) {
@@ -156,9 +181,95 @@ ess_status ess_cuda_use_accel(void *ctx, const ess_accel *accel, ess_phases *ph,
         ess_phases_add(ph, "upload", ess_cuda_now_ms() - t0);
         c->d_use_visible = c->d_foreign;
     }
-    c->use_kind = ESS_STRUCT_GRID;
     c->use_cell = g->cell;
     memcpy(c->use_cells, g->cells, sizeof c->use_cells);
+    return ESS_OK;
+}
+
+/* Levels of a checked tree (parents before children), 0 for the empty one;
+ * -1 when the scratch cannot be had. */
+static int tree_height(const ess_hierarchy *h)
+{
+    if (h->count == 0) return 0;
+    uint8_t *depth = (uint8_t *)calloc(h->count, 1);
+    if (!depth) return -1;
+    depth[0] = 1;
+    int height = 1;
+    for (uint32_t i = 0; i < h->count; i++) {
+        const uint32_t fc = h->nodes[i].first_child;
+        if (!fc) continue;
+        depth[fc] = depth[fc + 1] = (uint8_t)(depth[i] + 1);
+        if (depth[fc] > height) height = depth[fc];
+    }
+    free(depth);
+    return height;
+}
+
+/* The tree (of a KD, LBVH or HYBRID accel) on the device: the LBVH this
+ * context just built as it is, anything else checked and uploaded
+ * ("upload" phase). */
+static ess_status use_tree(ess_cuda_ctx *c, const ess_accel *accel, ess_phases *ph, ess_error *err)
+{
+    const ess_hierarchy *h = &accel->tree;
+    const ess_cuda_lbvh *own = &c->lbvh;
+    int height;
+    if (accel->kind == ESS_STRUCT_LBVH && own->valid && h->nodes == own->host_nodes && h->count == own->count &&
+        (h->count == 0 || (memcmp(&h->nodes[0], &own->first, sizeof own->first) == 0 &&
+                           memcmp(&h->nodes[h->count - 1], &own->last, sizeof own->last) == 0))) {
+        /* the host array build() returned, for the volume still loaded */
+        c->d_use_nodes = h->count ? own->d_nodes : NULL;
+        height = own->height_bound;
+    } else {
+        ess_status st = ess_hierarchy_check(h, c->dims, err);
+        if (st) return st;
+        height = tree_height(h);
+        if (height < 0) return ess_fail(err, ESS_E_NOMEM, "cuda use_accel: out of host memory for %u nodes", h->count);
+        if (h->count == 0) {
+            c->d_use_nodes = NULL;
+        } else {
+            double t0 = ess_cuda_now_ms();
+            size_t bytes = (size_t)h->count * sizeof(ess_node);
+            ess_status rs = ess_cuda_reserve((void **)&c->d_tree_foreign, &c->tree_foreign_cap, bytes, "tree nodes", err);
+            if (rs) return rs;
+            ESS_CU(err, ess_cuda_copy(c, c->d_tree_foreign, h->nodes, bytes, cudaMemcpyHostToDevice),
+                   "cudaMemcpyAsync(%u tree nodes)", h->count);
+            ess_phases_add(ph, "upload", ess_cuda_now_ms() - t0);
+            c->d_use_nodes = c->d_tree_foreign;
+        }
+    }
+    c->use_node_count = h->count;
+    /* the stack holds at most height - 1 far siblings */
+    c->use_stack = height <= 65 ? 64 : 256;
+    return ESS_OK;
+}
+
+ess_status ess_cuda_use_accel(void *ctx, const ess_accel *accel, ess_phases *ph, ess_error *err)
+{
+    ess_cuda_ctx *c = (ess_cuda_ctx *)ctx;
+    ess_status st = ess_cuda_enter(c, err);
+    if (st) return st;
+    /* Whatever happens below, the previous structure is no longer in use. */
+    c->use_kind = ESS_STRUCT_NAIVE;
+    c->d_use_visible = NULL;
+    c->d_use_nodes = NULL;
+    c->use_stale = 0;
+    if (!accel || accel->kind == ESS_STRUCT_NAIVE) return ESS_OK;
+    if (accel->kind != ESS_STRUCT_GRID && accel->kind != ESS_STRUCT_KD && accel->kind != ESS_STRUCT_LBVH &&
+        accel->kind != ESS_STRUCT_HYBRID)
+        return ess_fail(err, ESS_E_USAGE, "cuda: cannot render a %s structure", kind_name(accel->kind));
+    if (!c->vol) return ess_fail(err, ESS_E_INTERNAL, "cuda use_accel: called before load_volume");
+    if (accel->kind == ESS_STRUCT_GRID || accel->kind == ESS_STRUCT_HYBRID) {
+        st = use_grid(c, &accel->grid, ph, err);
+        if (st) return st;
+    }
+    if (accel->kind != ESS_STRUCT_GRID) {
+        st = use_tree(c, accel, ph, err);
+        if (st) {
+            c->d_use_visible = NULL;
+            return st;
+        }
+    }
+    c->use_kind = accel->kind;
     return ESS_OK;
 }
 
@@ -194,45 +305,56 @@ ess_status ess_cuda_render(void *ctx, const ess_camera *cam, const ess_render_pa
     a.m.ert = rp->ert;
     a.out = c->d_image;
     a.samples = c->d_counters + 3;
-    bool grid = c->use_kind == ESS_STRUCT_GRID;
-    if (grid) {
+    if (c->use_stale)
+        return ess_fail(err, ESS_E_INTERNAL,
+                        "cuda render: the tree in use was replaced by a later build; call use_accel again");
+    const ess_structure_kind kind = c->use_kind;
+    const bool big = c->use_stack > 64;
+    int trav = TRAV_NAIVE;
+    if (kind == ESS_STRUCT_GRID) trav = TRAV_GRID;
+    else if (kind == ESS_STRUCT_KD || kind == ESS_STRUCT_LBVH) trav = big ? TRAV_TREE256 : TRAV_TREE64;
+    else if (kind == ESS_STRUCT_HYBRID) trav = big ? TRAV_HYBRID256 : TRAV_HYBRID64;
+    memset(&a.g, 0, sizeof a.g);
+    a.nodes = NULL;
+    if (kind == ESS_STRUCT_GRID || kind == ESS_STRUCT_HYBRID) {
         a.g.visible = c->d_use_visible;
         for (int i = 0; i < 3; i++) a.g.cells[i] = (int)c->use_cells[i];
         a.g.cell = (float)c->use_cell;
-    } else {
-        memset(&a.g, 0, sizeof a.g);
     }
+    if (trav >= TRAV_TREE64) a.nodes = c->d_use_nodes;
+    char what[64];
+    snprintf(what, sizeof what, "%s render kernel", kind_name(kind));
 
     ESS_CU(err, cudaMemsetAsync(a.samples, 0, sizeof(unsigned long long), c->stream),
            "cudaMemsetAsync(sample counter)");
     ESS_CU(err, cudaEventRecord(c->ev0, c->stream), "cudaEventRecord(render start)");
     if (c->filter == ESS_FILTER_HW) {
         ess_sampler_hw s = {c->tex_filter, c->hw_scale};
-        launch_render(c, s, a, grid);
+        launch_render(c, s, a, trav);
     } else {
         switch (c->dtype) {
         case ESS_VOXEL_U8: {
             ess_sampler_sw<unsigned char> s = {c->tex_point, {c->dims[0], c->dims[1], c->dims[2]}};
-            launch_render(c, s, a, grid);
+            launch_render(c, s, a, trav);
         } break;
         case ESS_VOXEL_U16: {
             ess_sampler_sw<unsigned short> s = {c->tex_point, {c->dims[0], c->dims[1], c->dims[2]}};
-            launch_render(c, s, a, grid);
+            launch_render(c, s, a, trav);
         } break;
         case ESS_VOXEL_I16: {
             ess_sampler_sw<short> s = {c->tex_point, {c->dims[0], c->dims[1], c->dims[2]}};
-            launch_render(c, s, a, grid);
+            launch_render(c, s, a, trav);
         } break;
         default: {
             ess_sampler_sw<float> s = {c->tex_point, {c->dims[0], c->dims[1], c->dims[2]}};
-            launch_render(c, s, a, grid);
+            launch_render(c, s, a, trav);
         } break;
         }
     }
-    ESS_CU_LAUNCH(err, grid ? "grid render kernel" : "naive render kernel");
+    ESS_CU_LAUNCH(err, what);
     ESS_CU(err, cudaEventRecord(c->ev1, c->stream), "cudaEventRecord(render end)");
     double ms = 0.0;
-    st = ess_cuda_elapsed(c, grid ? "grid render kernel" : "naive render kernel", &ms, err);
+    st = ess_cuda_elapsed(c, what, &ms, err);
     if (st) return st;
     unsigned long long n = 0;
     ESS_CU(err, ess_cuda_copy(c, &n, a.samples, sizeof n, cudaMemcpyDeviceToHost), "cudaMemcpyAsync(sample counter)");

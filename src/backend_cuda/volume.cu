@@ -36,6 +36,10 @@ void ess_cuda_free_volume(ess_cuda_ctx *c)
     c->grid.host_range = NULL;
     c->use_kind = ESS_STRUCT_NAIVE;
     c->d_use_visible = NULL;
+    /* So does the LBVH built here. */
+    c->lbvh.valid = 0;
+    c->lbvh.host_nodes = NULL;
+    c->d_use_nodes = NULL;
 }
 
 void ess_cuda_free_tf(ess_cuda_ctx *c)

@@ -10,8 +10,9 @@
  *
  * The cells are derived while the SVTs still exist, each in O(1) for cells
  * inside one brick: the brick's kind decides empty and full bricks outright,
- * a mixed brick answers with 8 table lookups. So construction costs what the
- * shallow k-d tree costs, plus a pass over the cells (not the voxels). */
+ * a mixed brick answers from a few bit rows or with 8 table lookups. So
+ * construction costs what the shallow k-d tree costs, plus a pass over the
+ * cells (not the voxels). */
 #include "hybrid.h"
 
 #include <stdlib.h>
@@ -19,15 +20,20 @@
 
 #include "svt.h"
 
+#define CELLS_PAR_MIN ((int64_t)1 << 18)
+
 typedef struct cells_job {
     ess_grid *g;
     ess_phases *ph;
 } cells_job;
 
+/* Small local boxes read the bit rows (one word per row, stop at the first
+ * hit); larger ones ask the brick's table (8 lookups). */
+#define ROWS_MAX 64
+
 /* 1 iff the box [lo, hi) (inside the volume, non-empty) holds an occupied
- * voxel: empty bricks say no, a full brick says yes (every voxel of it in
- * the volume is occupied and the box meets it inside the volume), and only
- * boxes meeting nothing but empty and mixed bricks are counted. */
+ * voxel, brick by brick: an empty brick holds none, a full one is occupied
+ * wherever it meets the box (every voxel of it inside the volume is). */
 static int box_occupied(const omp_svt *s, const int32_t lo[3], const int32_t hi[3])
 {
     int32_t b0[3], b1[3];
@@ -35,16 +41,34 @@ static int box_occupied(const omp_svt *s, const int32_t lo[3], const int32_t hi[
         b0[a] = lo[a] / SVT_BRICK;
         b1[a] = (hi[a] - 1) / SVT_BRICK + 1;
     }
-    int mixed = 0;
     for (int32_t bz = b0[2]; bz < b1[2]; bz++)
         for (int32_t by = b0[1]; by < b1[1]; by++) {
             const int32_t *slots = s->slot + ((uint64_t)bz * s->nb[1] + (uint64_t)by) * s->nb[0];
             for (int32_t bx = b0[0]; bx < b1[0]; bx++) {
-                if (slots[bx] == SVT_FULL) return 1;
-                if (slots[bx] != SVT_EMPTY) mixed = 1;
+                const int32_t slot = slots[bx];
+                if (slot == SVT_EMPTY) continue;
+                if (slot == SVT_FULL) return 1;
+                /* the box's part of this brick, global and brick-local */
+                const int32_t o[3] = {bx * SVT_BRICK, by * SVT_BRICK, bz * SVT_BRICK};
+                int32_t gl[3], gh[3], l[3], h[3];
+                for (int a = 0; a < 3; a++) {
+                    gl[a] = lo[a] > o[a] ? lo[a] : o[a];
+                    gh[a] = hi[a] < o[a] + SVT_BRICK ? hi[a] : o[a] + SVT_BRICK;
+                    l[a] = gl[a] - o[a];
+                    h[a] = gh[a] - o[a];
+                }
+                if ((h[1] - l[1]) * (h[2] - l[2]) <= ROWS_MAX) {
+                    const uint32_t m = (h[0] == SVT_BRICK ? 0xffffffffu : (1u << h[0]) - 1u) & ~((1u << l[0]) - 1u);
+                    const uint32_t *bits = s->bits + (uint64_t)slot * SVT_WORDS;
+                    for (int32_t z = l[2]; z < h[2]; z++)
+                        for (int32_t y = l[1]; y < h[1]; y++)
+                            if (bits[z * SVT_BRICK + y] & m) return 1;
+                } else if (omp_svt_count(s, gl, gh) > 0) {
+                    return 1;
+                }
             }
         }
-    return mixed && omp_svt_count(s, lo, hi) > 0;
+    return 0;
 }
 
 static ess_status derive_cells(const omp_svt *s, void *arg, ess_error *err)
@@ -62,7 +86,9 @@ static ess_status derive_cells(const omp_svt *s, void *arg, ess_error *err)
     if (s->total == 0) {
         memset(g->visible, 0, (size_t)count);
     } else {
-#pragma omp parallel for schedule(static) reduction(+ : visible) if (count >= 4096)
+        /* ~0.1 us a cell: below some 10^5 cells waking the team costs more
+         * than the pass (on a loaded machine, milliseconds) */
+#pragma omp parallel for schedule(static) reduction(+ : visible) if (count >= CELLS_PAR_MIN)
         for (int64_t i = 0; i < count; i++) {
             const int32_t ci[3] = {(int32_t)(i % nx), (int32_t)((i / nx) % g->cells[1]), (int32_t)(i / nxy)};
             int32_t lo[3], hi[3];

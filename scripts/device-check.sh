@@ -76,7 +76,7 @@ fi
 echo "device-check: build ok"
 rc=0
 if [ "${TESTS:-1}" = cuda ]; then
-    ESSBENCH_PLUGIN_PATH=$BUILD "$BUILD/tests/test_cuda" >"$OUTDIR/tests.log" 2>&1 || rc=1
+    { ESSBENCH_PLUGIN_PATH=$BUILD "$BUILD/tests/test_cuda"; ESSBENCH_PLUGIN_PATH=$BUILD "$BUILD/tests/test_cuda_tree"; } >"$OUTDIR/tests.log" 2>&1 || rc=1
     grep -E '^\[  (FAILED|SKIPPED|PASSED) \]|case [0-9]' "$OUTDIR/tests.log" | head -40
 elif [ "${TESTS:-1}" != 0 ]; then
     # The whole suite (unit tests, then tests/cli), GPU tests enabled.

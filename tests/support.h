@@ -201,4 +201,32 @@ static inline img_diff diff_images(const float *a, const float *b, size_t pixels
     return d;
 }
 
+/* The project's rule for a skipping renderer, on one view: render naive and
+ * with accel on the same context; >= 99.99 % of pixels identical, max
+ * difference <= 1/255, and no more samples than naive. what labels a failure
+ * on stderr. Returns the structure's samples; leaves ctx rendering accel. */
+static inline uint64_t expect_matches_naive(const ess_backend_v1 *be, void *ctx, const ess_volume *vol,
+                                            const ess_accel *accel, uint32_t w, uint32_t h, uint32_t frame,
+                                            uint32_t frames, double elev, const char *what)
+{
+    uint64_t sn, ss;
+    ess_error err;
+    assert_int_equal(be->use_accel(ctx, NULL, NULL, &err), ESS_OK);
+    float *naive = render_view(be, ctx, vol, w, h, frame, frames, elev, 0.5f, &sn);
+    ess_status st = be->use_accel(ctx, accel, NULL, &err);
+    if (st) fprintf(stderr, "%s: use_accel: %s\n", what, err.msg);
+    assert_int_equal(st, ESS_OK);
+    float *img = render_view(be, ctx, vol, w, h, frame, frames, elev, 0.5f, &ss);
+    img_diff d = diff_images(naive, img, (size_t)w * h);
+    if (d.identical < 0.9999 || d.max_abs > 1.0 / 255.0 || ss > sn)
+        fprintf(stderr, "%s: identical %.6f max %.3g samples %llu vs naive %llu\n", what, d.identical, d.max_abs,
+                (unsigned long long)ss, (unsigned long long)sn);
+    assert_true(d.identical >= 0.9999);
+    assert_true(d.max_abs <= 1.0 / 255.0);
+    assert_true(ss <= sn);
+    free(naive);
+    free(img);
+    return ss;
+}
+
 #endif

@@ -106,18 +106,9 @@ static void test_grid_equals_naive(void **state)
         ess_error err;
         assert_int_equal(be->build(ctx, &bp, &grid, NULL, &err), ESS_OK);
         for (size_t v = 0; v < sizeof views / sizeof views[0]; v++) {
-            const uint32_t W = 64, H = 48;
-            uint64_t sn, sg;
-            assert_int_equal(be->use_accel(ctx, NULL, NULL, &err), ESS_OK);
-            float *naive = render_view(be, ctx, &vol, W, H, views[v].frame, views[v].frames, views[v].elev, 0.5f, &sn);
-            assert_int_equal(be->use_accel(ctx, &grid, NULL, &err), ESS_OK);
-            float *gimg = render_view(be, ctx, &vol, W, H, views[v].frame, views[v].frames, views[v].elev, 0.5f, &sg);
-            img_diff d = diff_images(naive, gimg, (size_t)W * H);
-            assert_true(d.identical >= 0.9999);
-            assert_true(d.max_abs <= 1.0 / 255.0);
-            assert_true(sg <= sn);
-            free(naive);
-            free(gimg);
+            char what[64];
+            snprintf(what, sizeof what, "grid case %zu view %zu", c, v);
+            expect_matches_naive(be, ctx, &vol, &grid, 64, 48, views[v].frame, views[v].frames, views[v].elev, what);
         }
         ess_accel_free(&grid);
         be->destroy(ctx);

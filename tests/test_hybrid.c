@@ -306,28 +306,18 @@ static void compare_images(const ess_backend_v1 *rbe, const char *label)
         assert_true(hy.grid.visible_count > 0);
         for (size_t w = 0; w < sizeof views / sizeof views[0]; w++) {
             const uint32_t W = views[w].w, H = views[w].h;
-            uint64_t sn, sh, sk;
-            ess_error err;
-            assert_int_equal(rbe->use_accel(rctx, NULL, NULL, &err), ESS_OK);
-            float *naive = render_view(rbe, rctx, &vol, W, H, views[w].frame, views[w].frames, views[w].elev, 0.5f, &sn);
-            ess_status st = rbe->use_accel(rctx, &hy, NULL, &err);
-            if (st) fprintf(stderr, "%s use_accel: %s\n", label, err.msg);
-            assert_int_equal(st, ESS_OK);
-            float *himg = render_view(rbe, rctx, &vol, W, H, views[w].frame, views[w].frames, views[w].elev, 0.5f, &sh);
-            const img_diff d = diff_images(naive, himg, (size_t)W * H);
-            if (d.identical < 0.9999 || d.max_abs > 1.0 / 255.0)
-                fprintf(stderr, "%s: case %zu view %zu: identical %.6f max %.3g\n", label, c, w, d.identical, d.max_abs);
-            assert_true(d.identical >= 0.9999);
-            assert_true(d.max_abs <= 1.0 / 255.0);
-            assert_true(sh <= sn);
+            char what[96];
+            snprintf(what, sizeof what, "%s: case %zu view %zu", label, c, w);
+            uint64_t sh = expect_matches_naive(rbe, rctx, &vol, &hy, W, H, views[w].frame, views[w].frames,
+                                               views[w].elev, what);
             if (rbe == omp) {
+                uint64_t sk;
+                ess_error err;
                 assert_int_equal(rbe->use_accel(rctx, &kd, NULL, &err), ESS_OK);
                 float *kimg = render_view(rbe, rctx, &vol, W, H, views[w].frame, views[w].frames, views[w].elev, 0.5f, &sk);
                 assert_true(sh <= sk);
                 free(kimg);
             }
-            free(naive);
-            free(himg);
         }
         assert_int_equal(rbe->use_accel(rctx, NULL, NULL, &(ess_error){0}), ESS_OK);
         ess_accel_free(&hy);

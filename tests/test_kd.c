@@ -488,22 +488,10 @@ static void compare_images(const ess_backend_v1 *rbe, const char *label)
             ess_accel acc;
             build_tree(omp, bctx, &variants[v], &acc);
             for (size_t w = 0; w < sizeof views / sizeof views[0]; w++) {
-                const uint32_t W = views[w].w, H = views[w].h;
-                uint64_t sn, sk;
-                ess_error err;
-                assert_int_equal(rbe->use_accel(rctx, NULL, NULL, &err), ESS_OK);
-                float *naive = render_view(rbe, rctx, &vol, W, H, views[w].frame, views[w].frames, views[w].elev, 0.5f, &sn);
-                assert_int_equal(rbe->use_accel(rctx, &acc, NULL, &err), ESS_OK);
-                float *kimg = render_view(rbe, rctx, &vol, W, H, views[w].frame, views[w].frames, views[w].elev, 0.5f, &sk);
-                img_diff d = diff_images(naive, kimg, (size_t)W * H);
-                if (d.identical < 0.9999 || d.max_abs > 1.0 / 255.0)
-                    fprintf(stderr, "%s: case %zu %s view %zu: identical %.6f max %.3g\n", label, c, variants[v].name, w,
-                            d.identical, d.max_abs);
-                assert_true(d.identical >= 0.9999);
-                assert_true(d.max_abs <= 1.0 / 255.0);
-                assert_true(sk <= sn);
-                free(naive);
-                free(kimg);
+                char what[96];
+                snprintf(what, sizeof what, "%s: case %zu %s view %zu", label, c, variants[v].name, w);
+                expect_matches_naive(rbe, rctx, &vol, &acc, views[w].w, views[w].h, views[w].frame, views[w].frames,
+                                     views[w].elev, what);
             }
             assert_int_equal(rbe->use_accel(rctx, NULL, NULL, &(ess_error){0}), ESS_OK);
             ess_accel_free(&acc);

@@ -502,21 +502,10 @@ static void compare_images(const ess_backend_v1 *be, const char *label)
             omp->destroy(octx);
         }
         for (size_t w = 0; w < sizeof views / sizeof views[0]; w++) {
-            const uint32_t W = views[w].w, H = views[w].h;
-            uint64_t sn, sl;
-            ess_error err;
-            assert_int_equal(be->use_accel(ctx, NULL, NULL, &err), ESS_OK);
-            float *naive = render_view(be, ctx, &vol, W, H, views[w].frame, views[w].frames, views[w].elev, 0.5f, &sn);
-            assert_int_equal(be->use_accel(ctx, &acc, NULL, &err), ESS_OK);
-            float *limg = render_view(be, ctx, &vol, W, H, views[w].frame, views[w].frames, views[w].elev, 0.5f, &sl);
-            img_diff dd = diff_images(naive, limg, (size_t)W * H);
-            if (dd.identical < 0.9999 || dd.max_abs > 1.0 / 255.0)
-                fprintf(stderr, "%s: case %zu view %zu: identical %.6f max %.3g\n", label, c, w, dd.identical, dd.max_abs);
-            assert_true(dd.identical >= 0.9999);
-            assert_true(dd.max_abs <= 1.0 / 255.0);
-            assert_true(sl <= sn);
-            free(naive);
-            free(limg);
+            char what[96];
+            snprintf(what, sizeof what, "%s: case %zu view %zu", label, c, w);
+            expect_matches_naive(be, ctx, &vol, &acc, views[w].w, views[w].h, views[w].frame, views[w].frames,
+                                 views[w].elev, what);
         }
         assert_int_equal(be->use_accel(ctx, NULL, NULL, &(ess_error){0}), ESS_OK);
         ess_accel_free(&acc);

@@ -4,7 +4,7 @@
  * with compositing, the grid DDA.
  *
  * The formulas are those of include/essbench/camera.h (ess_camera_ray,
- * ess_lattice_t) and doc/HELPERS.md; ess_ray_box and ess_lattice_first are
+ * ess_lattice_t) and doc/PARALLEL-WORK.md; ess_ray_box and ess_lattice_first are
  * used as they are. The two that contain a multiply followed by an add are
  * respelled with _rn intrinsics (see sample.cuh): with nvcc's default FMA
  * contraction they would place samples an ulp away from the CPU's. */
@@ -103,7 +103,7 @@ struct ess_cuda_grid_view {
     float cell;          /* edge in voxels */
 };
 
-/* Grid traversal (doc/HELPERS.md): the ray is cut at the cell planes into
+/* Grid traversal (doc/PARALLEL-WORK.md): the ray is cut at the cell planes into
  * segments [ta, tb) whose boundaries neighbours share; only segments of
  * visible cells take their samples [first(ta), first(tb)). The first
  * segment starts at t_enter (first = 0), the last ends at t1, and tb never

@@ -124,7 +124,7 @@ template <typename T> struct ess_sampler_sw {
     }
 };
 
-/* TF lookup (doc/HELPERS.md): entry i = floor(pos) capped at entries-2,
+/* TF lookup (doc/PARALLEL-WORK.md): entry i = floor(pos) capped at entries-2,
  * each channel lerped with f = pos - i; alpha first, since most samples of
  * a sparse volume stop there (their colour is never needed). Straight
  * colour, alpha per one-voxel step. Two sources of the same numbers:

@@ -15,37 +15,12 @@
 #include <unistd.h>
 #include <cmocka.h>
 
+#include "scratch_dir.h"
+
 #include "essbench/classify.h"
 #include "essbench/tf.h"
 
-typedef struct fixture {
-    char dir[256];
-    char path[4096];
-} fixture;
-
-static int setup(void **state)
-{
-    fixture *f = calloc(1, sizeof *f);
-    if (!f) return -1;
-    snprintf(f->dir, sizeof f->dir, "/tmp/essbench-test-tf-XXXXXX");
-    if (!mkdtemp(f->dir)) { free(f); return -1; }
-    *state = f;
-    return 0;
-}
-
-static int rm_entry(const char *p, const struct stat *sb, int flag, struct FTW *ftw)
-{
-    (void)sb; (void)flag; (void)ftw;
-    return remove(p);
-}
-
-static int teardown(void **state)
-{
-    fixture *f = *state;
-    nftw(f->dir, rm_entry, 16, FTW_DEPTH | FTW_PHYS);
-    free(f);
-    return 0;
-}
+static int setup(void **state) { return scratch_setup(state, "tf"); }
 
 static const char *write_text(fixture *f, const char *name, const char *text)
 {

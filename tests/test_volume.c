@@ -15,38 +15,13 @@
 #include <unistd.h>
 #include <cmocka.h>
 
+#include "scratch_dir.h"
+
 #include "essbench/volume.h"
 
 /* ---- temp directory per test ---- */
 
-typedef struct fixture {
-    char dir[256];
-    char path[4096];   /* scratch for the last path built */
-} fixture;
-
-static int setup(void **state)
-{
-    fixture *f = calloc(1, sizeof *f);
-    if (!f) return -1;
-    snprintf(f->dir, sizeof f->dir, "/tmp/essbench-test-volume-XXXXXX");
-    if (!mkdtemp(f->dir)) { free(f); return -1; }
-    *state = f;
-    return 0;
-}
-
-static int rm_entry(const char *p, const struct stat *sb, int flag, struct FTW *ftw)
-{
-    (void)sb; (void)flag; (void)ftw;
-    return remove(p);
-}
-
-static int teardown(void **state)
-{
-    fixture *f = *state;
-    nftw(f->dir, rm_entry, 16, FTW_DEPTH | FTW_PHYS);
-    free(f);
-    return 0;
-}
+static int setup(void **state) { return scratch_setup(state, "volume"); }
 
 static const char *path_in(fixture *f, const char *name)
 {

@@ -111,6 +111,10 @@ static ess_status run(const ess_run_options *o, ess_volume *vol, ess_tf *tf, ess
     rep->classify_ms = cph.count ? cph.p[0].ms : ess_now_ms() - tc;
     if (st) goto done;
     ess_build_params bp = o->params;
+    if ((bp.kind == ESS_STRUCT_KD || bp.kind == ESS_STRUCT_HYBRID) && bp.builder == ESS_KD_BUILDER_DEFAULT)
+        bp.builder = !strcmp(bs.be->name, "cuda") ? ESS_KD_BUILDER_PARALLEL : ESS_KD_BUILDER_SWEEP;
+    rep->builder = bp.builder;
+    rep->bins = bp.bins;
     ess_progress_begin("build");
     double tb = ess_now_ms();
     st = bs.be->build(bs.ctx, &bp, &accel, &rep->build, err);

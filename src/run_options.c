@@ -26,8 +26,16 @@ static const char *const help =
     "                     or deep (leaf at <= 8^3 voxels); default: the structure's\n"
     "  --mls M            k-d trees: max leaf size, a leaf the cost function makes\n"
     "                     above M^3 voxels is split in the middle; 0..2048, 0 = none\n"
-    "  --plane-step G     k-d trees: candidate planes on multiples of G voxels\n"
-    "                     (1..4096, default 1)\n"
+    "  --plane-step G     k-d trees, sweep builder: candidate planes (and the max-\n"
+    "                     leaf-size cuts) on multiples of G voxels (1..4096, default 1)\n"
+    "  --builder B        k-d trees and hybrid: sweep (every plane, SVTs; omp only),\n"
+    "                     binned (the paper's GPU builder: planes on the 8^3 macro-\n"
+    "                     cell raster, host recursion) or parallel (the same trees\n"
+    "                     as binned, a level at a time); default: parallel when\n"
+    "                     building on cuda, else sweep\n"
+    "  --bins N           binned and parallel builders: N bins per axis, candidate\n"
+    "                     planes at their boundaries (2..255, default 4); N above a\n"
+    "                     node's raster planes tries every one\n"
     "  --brick B          lbvh: leaf brick edge in voxels (1..256, default 8)\n"
     "  --backend B        render backend: omp | cuda | auto (default auto: cuda if\n"
     "                     available, else omp); an explicit backend that cannot run\n"
@@ -83,7 +91,7 @@ int ess_run_options_parse(int argc, char **argv, ess_run_options *o)
 {
     enum { O_STRUCTURE = ESS_OPT_INPUTS_END, O_BACKEND, O_BUILD_BACKEND, O_THREADS, O_DEVICE, O_FILTER,
            O_CELL, O_SIZE, O_FRAMES, O_ELEVATION, O_STEP, O_ERT, O_STATS, O_FPS, O_IMAGE,
-           O_HALT, O_MLS, O_PLANE_STEP, O_DUMP_TREE, O_BRICK };
+           O_HALT, O_MLS, O_PLANE_STEP, O_DUMP_TREE, O_BRICK, O_BUILDER, O_BINS };
     static const struct option opts[] = {
         ESS_INPUT_LONG_OPTIONS,
         {"structure", required_argument, 0, O_STRUCTURE},
@@ -106,6 +114,8 @@ int ess_run_options_parse(int argc, char **argv, ess_run_options *o)
         {"plane-step", required_argument, 0, O_PLANE_STEP},
         {"dump-tree", required_argument, 0, O_DUMP_TREE},
         {"brick", required_argument, 0, O_BRICK},
+        {"builder", required_argument, 0, O_BUILDER},
+        {"bins", required_argument, 0, O_BINS},
         {"list-structures", no_argument, 0, 'L'},
         {"help", no_argument, 0, 'h'},
         {0, 0, 0, 0},
@@ -236,6 +246,16 @@ int ess_run_options_parse(int argc, char **argv, ess_run_options *o)
             if (ess_parse_u32_range(optarg, 1, 256, &o->brick)) return ess_usage_error(cmd, "--brick '%s': expected 1..256 voxels", optarg);
             o->have_brick = 1;
             break;
+        case O_BUILDER:
+            if (!strcmp(optarg, "sweep")) o->builder = ESS_KD_BUILDER_SWEEP;
+            else if (!strcmp(optarg, "binned")) o->builder = ESS_KD_BUILDER_BINNED;
+            else if (!strcmp(optarg, "parallel")) o->builder = ESS_KD_BUILDER_PARALLEL;
+            else return ess_usage_error(cmd, "--builder '%s': expected sweep, binned or parallel", optarg);
+            break;
+        case O_BINS:
+            if (ess_parse_u32_range(optarg, 2, 255, &o->bins)) return ess_usage_error(cmd, "--bins '%s': expected 2..255", optarg);
+            o->have_bins = 1;
+            break;
         case ':': return ess_usage_error(cmd, "option '%s' needs a value", argv[optind - 1]);
         default: return ess_usage_error(cmd, "unknown option '%s'", argv[optind - 1]);
         }
@@ -249,12 +269,21 @@ int ess_run_options_parse(int argc, char **argv, ess_run_options *o)
      * would be silently ignored, so they are refused. */
     const ess_structure_kind kind = o->params.kind;
     const int kd = kind == ESS_STRUCT_KD || kind == ESS_STRUCT_HYBRID;
-    const char *kd_opt = o->have_halt ? "--halt" : o->have_mls ? "--mls" : o->have_plane_step ? "--plane-step" : NULL;
+    const char *kd_opt = o->have_halt ? "--halt" : o->have_mls ? "--mls" : o->have_plane_step ? "--plane-step"
+                       : o->builder ? "--builder" : o->have_bins ? "--bins" : NULL;
     if (kd_opt && !kd)
         return ess_usage_error(cmd, "%s applies to k-d tree structures only, not to '%s'", kd_opt, o->structure->name);
     if (o->have_halt) o->params.halt = o->halt;
     if (o->have_mls) o->params.mls = o->mls;
     if (o->have_plane_step) o->params.plane_step = o->plane_step;
+    if (o->have_bins) o->params.bins = o->bins;
+    o->params.builder = o->builder;
+    /* Options of one builder given to another would be silently ignored. */
+    if (o->have_plane_step && (o->builder == ESS_KD_BUILDER_BINNED || o->builder == ESS_KD_BUILDER_PARALLEL))
+        return ess_usage_error(cmd, "--plane-step applies to the sweep builder, not to --builder %s (its planes lie on the 8^3 raster; see --bins)",
+                               ess_kd_builder_name(o->builder));
+    if (o->have_bins && o->builder == ESS_KD_BUILDER_SWEEP)
+        return ess_usage_error(cmd, "--bins applies to the binned and parallel builders, not to --builder sweep");
     if (o->have_brick && kind != ESS_STRUCT_LBVH)
         return ess_usage_error(cmd, "--brick applies to lbvh only, not to '%s'", o->structure->name);
     if (o->have_brick) o->params.brick = o->brick;

@@ -19,6 +19,9 @@ typedef struct ess_run_options {
     ess_kd_halt halt;
     uint32_t mls, plane_step;
     int have_brick;                /* --brick given (lbvh) */
+    int builder;                   /* --builder (ess_kd_builder), 0 if not given */
+    int have_bins;
+    uint32_t bins;
     uint32_t brick;
     const char *dump_tree_path;    /* --dump-tree: .csv, .obj or .png */
     uint32_t width, height, frames;

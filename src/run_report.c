@@ -130,6 +130,10 @@ static void write_stats(FILE *fp, const ess_run_options *o, const ess_volume *vo
     }
     if (r->has_tree) {
         ess_json_object_begin(&j, "tree");
+        if (r->builder) {
+            ess_json_string(&j, "builder", ess_kd_builder_name(r->builder));
+            if (r->builder != ESS_KD_BUILDER_SWEEP) ess_json_uint(&j, "bins", r->bins);
+        }
         ess_json_uint(&j, "nodes", ts->nodes);
         ess_json_uint(&j, "leaves", ts->leaves);
         ess_json_uint(&j, "height", ts->height);

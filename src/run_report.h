@@ -7,6 +7,8 @@
 typedef struct ess_run_report {
     int ok;
     const char *build_backend, *render_backend;
+    int builder;                 /* k-d trees and hybrid: ess_kd_builder used, else 0 */
+    uint32_t bins;
     char build_device[256], render_device[256];
     ess_classify_result occupancy;
     double classify_ms;

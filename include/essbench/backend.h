@@ -65,15 +65,34 @@ typedef struct ess_backend_config {
  * above 10 % of the root's; deep = split while it is above 8^3. */
 typedef enum ess_kd_halt { ESS_HALT_SHALLOW, ESS_HALT_DEEP } ess_kd_halt;
 
+/* Who builds a k-d tree (and the tree of a hybrid). sweep: every plane on
+ * the --plane-step lattice, from SVTs (paper §3.2.1; OpenMP only). binned:
+ * the paper's GPU algorithm (§3.2.2), planes on the 8^3 macro-cell raster,
+ * --bins per axis, recursion on the host. parallel: the same trees as
+ * binned, built breadth first, a level at a time. DEFAULT is resolved by
+ * the core before build(): parallel on cuda, sweep elsewhere. */
+typedef enum ess_kd_builder {
+    ESS_KD_BUILDER_DEFAULT = 0,
+    ESS_KD_BUILDER_SWEEP,
+    ESS_KD_BUILDER_BINNED,
+    ESS_KD_BUILDER_PARALLEL
+} ess_kd_builder;
+
+static inline const char *ess_kd_builder_name(int b)
+{
+    return b == ESS_KD_BUILDER_SWEEP ? "sweep" : b == ESS_KD_BUILDER_BINNED ? "binned"
+         : b == ESS_KD_BUILDER_PARALLEL ? "parallel" : "default";
+}
+
 typedef struct ess_build_params {
     ess_structure_kind kind;
     uint32_t cell;        /* macro-cell edge of grid and hybrid */
     ess_kd_halt halt;     /* kd, hybrid */
     uint32_t mls;         /* kd: max leaf size m (a leaf above m^3 is split in the middle); 0 = none */
-    uint32_t plane_step;  /* kd: candidate plane spacing in voxels (CPU builder) */
+    uint32_t plane_step;  /* kd: candidate plane spacing in voxels (sweep builder) */
     uint32_t brick;       /* lbvh: leaf brick edge */
-    uint32_t bins;        /* kd on the GPU: candidate planes per axis (binned builder) */
-    int builder;          /* backend-specific builder variant, 0 = the backend's default */
+    uint32_t bins;        /* kd, binned and parallel builders: bins per axis, 2..255 */
+    int builder;          /* ess_kd_builder; DEFAULT never reaches a backend */
 } ess_build_params;
 
 /* A built structure in host memory, backend-neutral: any backend can render

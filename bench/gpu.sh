@@ -11,7 +11,9 @@
 #       CPU (--build-backend omp, the paper's "CPU" columns: the CUDA backend
 #       has no builder for them), the rest on the GPU;
 #   (c) the LBVH build on the GPU (device phases, CUDA events) on N-body
-#       256^3..2048^3 and Menger 729^3, the best of LBVH_REPS runs.
+#       256^3..2048^3 and Menger 729^3, the best of LBVH_REPS runs;
+#   (d) k-d trees built on the GPU (--builder parallel and binned): build
+#       ms, nodes, height and fps of the tree, beside the LBVH's build.
 # Prints markdown tables and appends them (card, date, commands) to
 # OUTDIR/gpu-results.md, for bench/RESULTS.md; per-run stats under OUTDIR/work.
 #
@@ -24,6 +26,10 @@
 # default, 0.5), CELL (the run default, 16), DENSE (1: run (a)),
 # DENSE_SIZES ("512 1024"), LBVH_SETS ("nbody256 nbody512 nbody1k nbody2k
 # menger729"; empty: skip (c); nbody2k is an 8 GiB file), LBVH_REPS (3),
+# KD_SETS (k-d trees built on the GPU, "nbody256 nbody512 nbody1k
+# menger729"; empty: skip (d)), KD_BUILDERS ("parallel binned"),
+# KD_BINNED_SETS (where the slow binned builder runs, "nbody256 nbody512"),
+# KD_STRUCTS ("kd-shallow kd-mls32 kd-mls128"), KD_REPS (3), KD_FRAMES (12),
 # TUNE (1: also A/B the renderer's knobs ESSBENCH_CUDA_BLOCK and
 # ESSBENCH_CUDA_SMEM_TF on TUNE_SET, default the first set, 12 frames, for
 # TUNE_STRUCTS, default "naive grid"), DATA_DIR (out/bench-data).
@@ -38,6 +44,12 @@ STRUCTS=${STRUCTS:-naive grid kd-shallow kd-mls32 kd-mls128 lbvh hybrid}
 SW_STRUCTS=${SW_STRUCTS:-naive grid}
 LBVH_SETS=${LBVH_SETS-nbody256 nbody512 nbody1k nbody2k menger729}
 LBVH_REPS=${LBVH_REPS:-3}
+KD_SETS=${KD_SETS-nbody256 nbody512 nbody1k menger729}
+KD_BUILDERS=${KD_BUILDERS:-parallel binned}
+KD_BINNED_SETS=${KD_BINNED_SETS:-nbody256 nbody512}
+KD_STRUCTS=${KD_STRUCTS:-kd-shallow kd-mls32 kd-mls128}
+KD_REPS=${KD_REPS:-3}
+KD_FRAMES=${KD_FRAMES:-12}
 FRAMES=${FRAMES:-36}
 SIZE=${SIZE:-1024x1024}
 DENSE=${DENSE:-1}
@@ -183,6 +195,61 @@ $row"
     done
 fi
 
+# (d) k-d trees built on the GPU (issue 6): build ms of each GPU builder
+# (the best of KD_REPS runs; device ms = the event-timed phases, wall = the
+# build's total_ms) and the fps of the tree it built, beside the LBVH's
+# device ms from (c) where that ran on the same set.
+kd_table=""
+kd_cmds=""
+if [ -n "$KD_SETS" ]; then
+    kd_table="| data set | structure | builder | bins | nodes | height | device ms | build phases (ms) | build wall ms | fps | vs LBVH build |
+|---|---|---|---|---|---|---|---|---|---|---|"
+    for set in $KD_SETS; do
+        set_info "$set"
+        lbvh_ms=$(echo "$lbvh_table" | awk -F'|' -v n="$name" '$2 == " " n " " { gsub(/ /, "", $6); print $6 }')
+        for b in $KD_BUILDERS; do
+            [ "$b" = binned ] && ! in_list "$set" "$KD_BINNED_SETS" && continue
+            for s in $KD_STRUCTS; do
+                best=""
+                for r in $(seq 1 "$KD_REPS"); do
+                    js="$WORK/kd-$set-$s-$b-$r.json"
+                    frames=1
+                    [ "$r" = 1 ] && frames=$KD_FRAMES
+                    cmd=("$ESS" run --backend cuda --builder "$b" --volume "$vol" --tf "$tf" --structure "$s"
+                         --size "$SIZE" --frames "$frames" ${extra[@]+"${extra[@]}"} --stats "$js")
+                    echo "+ CUDA_MODULE_LOADING=EAGER ${cmd[*]}"
+                    if ! CUDA_MODULE_LOADING=EAGER "${cmd[@]}"; then
+                        best=failed
+                        break
+                    fi
+                    [ "$r" = 1 ] && { kd_cmds="$kd_cmds
+    CUDA_MODULE_LOADING=EAGER ${cmd[*]}"; fps=$($field "$js" fps_mean); }
+                    dev=0
+                    for p in classify cells split; do
+                        v=$(phase_of "$js" "$p")
+                        dev=$(awk -v a="$dev" -v b="${v:-0}" 'BEGIN { printf "%.6f", a + b }')
+                    done
+                    if [ -z "$best" ] || awk -v a="$dev" -v b="$bestdev" 'BEGIN { exit !(a < b) }'; then
+                        best=$js
+                        bestdev=$dev
+                    fi
+                done
+                if [ "$best" = failed ]; then
+                    kd_table="$kd_table
+| $name | $s | $b | - | - | - | FAILED (bench.log) | - | - | - | - |"
+                    continue
+                fi
+                vs=-
+                [ -n "$lbvh_ms" ] && vs=$(awk -v a="$bestdev" -v b="$lbvh_ms" 'BEGIN { printf "%.2fx", a / b }')
+                row="| $name | $s | $b | $($field "$best" bins) | $($field "$best" nodes) | $($field "$best" height) | $(printf %.3f "$bestdev") | $(phases_of "$best") | $(printf %.2f "$($field "$best" total_ms)") | $(printf %.1f "$fps") | $vs |"
+                kd_table="$kd_table
+$row"
+                echo "KD $row"
+            done
+        done
+    done
+fi
+
 dense_table=""
 if [ "$DENSE" = 1 ]; then
     "$NVCC" -O3 -std=c++17 -Iinclude -gencode arch=compute_90,code=sm_90 bench/dense_march.cu \
@@ -235,6 +302,7 @@ echo
 [ -n "$tune_table" ] && { echo "$tune_table"; echo; }
 echo "$table"
 [ -n "$lbvh_table" ] && { echo; echo "$lbvh_table"; }
+[ -n "$kd_table" ] && { echo; echo "$kd_table"; }
 {
     echo
     echo "### GPU render, $(date -u +%Y-%m-%d), $card"
@@ -262,10 +330,17 @@ echo "$table"
         echo
         echo "$lbvh_table"
     fi
+    if [ -n "$kd_table" ]; then
+        echo
+        echo "k-d trees built on the GPU (issue 6; device ms = the event-timed phases classify, cells, split, best of $KD_REPS runs; wall = the build's total_ms; fps over $KD_FRAMES frames at $SIZE; vs LBVH = device ms over the LBVH's from the table above). Targets (H100): kd-mls32 of N-body 1024^3 <= 20 ms, kd-shallow <= 5 ms, deep trees within 3x of the LBVH build; the paper (Titan V, 4 bins): 3.6 s for kd-mls32 on N-body 1K."
+        echo
+        echo "$kd_table"
+    fi
     echo
     echo "Runs:"
     echo
     echo "$cmds"
     [ -n "$lbvh_cmds" ] && echo "$lbvh_cmds"
+    [ -n "$kd_cmds" ] && echo "$kd_cmds"
 } >>"$RESULTS"
 echo "appended to $RESULTS"

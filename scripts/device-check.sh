@@ -15,7 +15,8 @@
 # tests that write images fail.
 #
 # Environment: BENCH=0 skips the benchmark; TESTS=0 skips the tests,
-# TESTS=cuda runs only build/tests/test_cuda; SETS, FILTERS, STRUCTS, FRAMES,
+# TESTS=cuda runs only the GPU test binaries build/tests/test_cuda*
+# (each under TEST_TIMEOUT seconds, default 300); SETS, FILTERS, STRUCTS, FRAMES,
 # SIZE, STEP, CELL, DENSE, DENSE_SIZES, TUNE pass to bench/gpu.sh.
 set -uo pipefail
 OUTDIR=${1:?usage: scripts/device-check.sh OUTDIR}
@@ -76,8 +77,11 @@ fi
 echo "device-check: build ok"
 rc=0
 if [ "${TESTS:-1}" = cuda ]; then
-    { ESSBENCH_PLUGIN_PATH=$BUILD "$BUILD/tests/test_cuda"; ESSBENCH_PLUGIN_PATH=$BUILD "$BUILD/tests/test_cuda_tree"; } >"$OUTDIR/tests.log" 2>&1 || rc=1
-    grep -E '^\[  (FAILED|SKIPPED|PASSED) \]|case [0-9]' "$OUTDIR/tests.log" | head -40
+    for t in "$BUILD"/tests/test_cuda*; do
+        echo "== $t"
+        ESSBENCH_PLUGIN_PATH=$BUILD timeout "${TEST_TIMEOUT:-300}" "$t" || { e=$?; rc=1; echo "== $t: exit $e"; }
+    done >"$OUTDIR/tests.log" 2>&1
+    grep -E '^== |^\[  (FAILED|SKIPPED|PASSED) \]|case [0-9]' "$OUTDIR/tests.log" | head -60
 elif [ "${TESTS:-1}" != 0 ]; then
     # The whole suite (unit tests, then tests/cli), GPU tests enabled.
     BUILD=$BUILD ESSBENCH_PLUGIN_PATH=$BUILD tests/run.sh "${tests[@]}" >"$OUTDIR/tests.log" 2>&1 || rc=1

@@ -13,62 +13,11 @@
  *
  * Every GPU test calls skip() where the cuda plugin is missing or reports no
  * device. */
-#include "support.h"
+#include "cuda_support.h"
 
 #include "essbench/camera.h"
-#include "essbench/classify.h"
 
-static const ess_backend_v1 *cuda_or_skip(void)
-{
-    const ess_backend_v1 *be = load_backend("cuda");
-    if (!be) skip();
-    return be;
-}
-
-static const ess_backend_v1 *omp(void)
-{
-    const ess_backend_v1 *be = load_backend("omp");
-    assert_non_null(be);
-    return be;
-}
-
-static int has_phase(const ess_phases *ph, const char *name)
-{
-    for (int i = 0; i < ph->count; i++)
-        if (strcmp(ph->p[i].name, name) == 0) return 1;
-    return 0;
-}
-
-static void add_nans(void *buf, const uint64_t dims[3], ess_voxel_type type, uint64_t seed)
-{
-    uint64_t n = dims[0] * dims[1] * dims[2];
-    for (uint64_t k = 0; k < n / 40 + 1; k++) {
-        uint64_t i = rng_next(&seed) % n;
-        if (type == ESS_VOXEL_F32) ((float *)buf)[i] = NAN;
-        else ((double *)buf)[i] = NAN;
-    }
-}
-
-/* ---- brute force: the occupancy of every voxel, the non-empty bricks ----- */
-
-/* alpha > 0 somewhere on [mn, mx] (alpha is piecewise linear: the ends and
- * the entries strictly between them), in double. */
-static int ref_visible(const ess_tf *tf, float mn, float mx)
-{
-    ess_tf_lut lut = ess_tf_lut_of(tf);
-    double pa = ess_tf_pos(&lut, mn), pb = ess_tf_pos(&lut, mx);
-    const float *e = tf->rgba;
-    const double ends[2] = {pa, pb};
-    for (int k = 0; k < 2; k++) {
-        uint32_t i = (uint32_t)ends[k];
-        if (i > tf->entries - 2) i = tf->entries - 2;
-        double f = ends[k] - i;
-        if ((1.0 - f) * e[4 * i + 3] + f * e[4 * i + 7] > 0.0) return 1;
-    }
-    for (uint32_t i = (uint32_t)pa + 1; (double)i < pb; i++)
-        if (e[4 * i + 3] > 0.0f) return 1;
-    return 0;
-}
+/* ---- brute force: the non-empty bricks ------------------------------------ */
 
 /* Brick flags of edge B from a triple loop over each voxel's clamped 3x3x3
  * neighbourhood; returns the count of set flags. */
@@ -113,15 +62,6 @@ static ess_build_params lbvh_params(uint32_t brick)
     ess_build_params p = {.kind = ESS_STRUCT_LBVH, .cell = 16, .halt = ESS_HALT_DEEP, .plane_step = 1, .brick = brick,
                           .bins = 4};
     return p;
-}
-
-static void build_ok(const ess_backend_v1 *be, void *ctx, const ess_build_params *bp, ess_accel *acc, ess_phases *ph)
-{
-    ess_error err;
-    ess_status st = be->build(ctx, bp, acc, ph, &err);
-    if (st) fprintf(stderr, "%s build: %s\n", be->name, err.msg);
-    assert_int_equal(st, ESS_OK);
-    assert_int_equal(acc->kind, bp->kind);
 }
 
 /* ---- the LBVH: CUDA == OpenMP, leaves == non-empty bricks ----------------- */
@@ -614,8 +554,9 @@ static void test_refusals(void **state)
     void *cg = open_ctx(gpu, &vol, &tf, ESS_FILTER_SW);
     ess_error err;
 
-    /* k-d trees and hybrids are built on the CPU */
+    /* the sweep builder of k-d trees and hybrids runs on the CPU only */
     ess_build_params kd = structures[0].bp, hy = structures[5].bp;
+    kd.builder = hy.builder = ESS_KD_BUILDER_SWEEP;
     ess_accel a;
     err.msg[0] = '\0';
     assert_int_equal(gpu->build(cg, &kd, &a, NULL, &err), ESS_E_USAGE);

@@ -205,9 +205,14 @@ ESS_HD ess_kd_choice ess_kd_choose(const ess_kd_plan *p, const int32_t lo[3], co
         const int nslots = N + (a == p->cut_axis);
         /* the bin holding the middle cut (its cell's bin) splits in two */
         const int q = a == p->cut_axis ? ess_kd_bin(p->r[a], p->cut_cell, N) : N;
+        int32_t prev = -1;
         for (int i = 1; i < N; i++) {
             const int32_t k = ess_kd_candidate(p->r[a], i, N);
-            if (k < 0) continue;
+            /* a plane met again (the bins between hold no column, so no
+             * cell) has the same sides and cannot win under the strict <:
+             * skipping it keeps N > n at O(n N) work, not O(N^2) */
+            if (k < 0 || k == prev) continue;
+            prev = k;
             const int first_right = i <= q ? i : i + 1; /* slots >= this are right of the plane */
             ess_kd_box L, R;
             ess_kd_box_clear(&L);

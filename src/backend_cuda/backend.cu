@@ -58,6 +58,7 @@ static void cuda_destroy(void *ctx)
     ess_cuda_free_classify(c);
     ess_cuda_free_grid(c);
     ess_cuda_free_lbvh(c);
+    ess_cuda_free_kd(c);
     ess_cuda_free_tf(c);
     ess_cuda_free_volume(c);
     if (c->ev0) cudaEventDestroy(c->ev0);
@@ -111,9 +112,23 @@ static ess_status cuda_create(const ess_backend_config *cfg, void **ctx, ess_dev
     return ESS_OK;
 }
 
-/* build(): what each structure is built by. k-d trees and hybrids have no
- * CUDA builder yet; the paper builds them on the CPU and renders them on the
- * GPU, which --build-backend omp does. */
+/* The k-d builder of a KD or HYBRID build: the cell builders run here, the
+ * default is the parallel one (the core resolves DEFAULT before build(), a
+ * direct caller may pass it), the sweep builder is the OpenMP backend's. */
+static ess_status cuda_kd_builder(const ess_build_params *params, int *builder, ess_error *err)
+{
+    switch (params->builder) {
+    case ESS_KD_BUILDER_DEFAULT:
+    case ESS_KD_BUILDER_PARALLEL: *builder = ESS_KD_BUILDER_PARALLEL; return ESS_OK;
+    case ESS_KD_BUILDER_BINNED: *builder = ESS_KD_BUILDER_BINNED; return ESS_OK;
+    case ESS_KD_BUILDER_SWEEP:
+        return ess_fail(err, ESS_E_USAGE,
+                        "cuda: the sweep builder runs on the CPU; use --build-backend omp or --builder parallel|binned");
+    default: return ess_fail(err, ESS_E_USAGE, "cuda: unknown k-d builder %d", params->builder);
+    }
+}
+
+/* build(): what each structure is built by. */
 static ess_status cuda_build(void *ctx, const ess_build_params *params, ess_accel *out, ess_phases *ph,
                              ess_error *err)
 {
@@ -122,22 +137,26 @@ static ess_status cuda_build(void *ctx, const ess_build_params *params, ess_acce
     if (st) return st;
     memset(out, 0, sizeof *out);
     out->kind = params->kind;
+    int builder = 0;
     switch (params->kind) {
     case ESS_STRUCT_NAIVE: return ESS_OK;
     case ESS_STRUCT_GRID: break;
     case ESS_STRUCT_LBVH: break;
     case ESS_STRUCT_KD:
-        return ess_fail(err, ESS_E_USAGE,
-                        "cuda: k-d trees have no CUDA builder yet; build this structure with --build-backend omp");
     case ESS_STRUCT_HYBRID:
-        return ess_fail(err, ESS_E_USAGE,
-                        "cuda: hybrid grids have no CUDA builder yet; build this structure with --build-backend omp");
+        st = cuda_kd_builder(params, &builder, err);
+        if (st) return st;
+        break;
     default: return ess_fail(err, ESS_E_USAGE, "cuda: unknown structure kind %d", (int)params->kind);
     }
     if (!c->vol || !c->have_tf)
         return ess_fail(err, ESS_E_INTERNAL, "cuda build: called before load_volume/set_tf");
-    if (params->kind == ESS_STRUCT_LBVH) return ess_cuda_lbvh_build(c, params, &out->tree, ph, err);
-    return ess_cuda_grid_build(c, params, out, ph, err);
+    switch (params->kind) {
+    case ESS_STRUCT_LBVH: return ess_cuda_lbvh_build(c, params, &out->tree, ph, err);
+    case ESS_STRUCT_KD: return ess_cuda_kd_build(c, params, builder, &out->tree, ph, err);
+    case ESS_STRUCT_HYBRID: return ess_cuda_hybrid_build(c, params, builder, out, ph, err);
+    default: return ess_cuda_grid_build(c, params, out, ph, err);
+    }
 }
 
 extern "C" __attribute__((visibility("default"))) const ess_backend_v1 essbench_backend_v1 = {

@@ -1,5 +1,6 @@
 /* The CUDA backend's context and its error plumbing, shared by the plugin's
- * translation units (backend.cu, volume.cu, classify.cu, grid.cu, render.cu).
+ * translation units (backend.cu, volume.cu, classify.cu, grid.cu, lbvh.cu,
+ * kd_cells.cu, kd_binned.cu, kd_parallel.cu, hybrid.cu, render.cu).
  *
  * The files are compiled separately without relocatable device code, so
  * everything device-side that two files need lives in headers (render.cuh)
@@ -64,6 +65,48 @@ typedef struct ess_cuda_lbvh {
     cudaEvent_t ev[ESS_CUDA_LBVH_EVENTS]; /* phase boundaries */
 } ess_cuda_lbvh;
 
+/* The k-d tree builders' device memory (kd_cells.cu, kd_binned.cu,
+ * kd_parallel.cu, hybrid.cu): grown on demand, kept for the next build,
+ * freed by destroy (ess_cuda_free_kd). Every build recomputes the cells, so
+ * nothing here outlives a build in meaning, only in allocation. */
+#define ESS_CUDA_KD_EVENTS 4
+typedef struct ess_cuda_kd {
+    /* kd_cells.cu: the non-empty 8^3 macro cells, sorted by Morton code:
+     * keys[cur] (codes) and boxes[cur] (packed cell-local tight boxes); the
+     * other pair is the sort's second buffer, which the parallel builder
+     * reuses for its partition (after which the sorted order is gone). */
+    void *d_cells;
+    size_t cells_cap;
+    uint64_t *keys[2];
+    uint32_t *boxes[2];
+    int cur;
+    uint64_t n;                /* non-empty cells of the last cells pass */
+    int32_t ncell[3];          /* cells per axis */
+    void *d_small;             /* counters, a union box, a readback block */
+    void *h_small;             /* pinned host side of the readbacks */
+    /* kd_parallel.cu: per-build arrays (sized by n) and per-level arrays
+     * (grown to the widest level) */
+    void *d_work;
+    size_t work_cap;
+    void *d_lvl[2];
+    size_t lvl_cap[2];
+    void *d_dec;
+    size_t dec_cap;
+    void *d_child;
+    size_t child_cap;
+    void *d_slots;
+    size_t slots_cap;
+    int slots_dirty;           /* a build stopped with slots in use: clear them first */
+    void *d_out;
+    size_t out_cap;
+    /* kd_binned.cu: one node's slots */
+    void *d_node_slots;
+    /* hybrid.cu: the grid's flags */
+    uint8_t *d_flags;
+    size_t flags_cap;
+    cudaEvent_t ev[ESS_CUDA_KD_EVENTS];
+} ess_cuda_kd;
+
 typedef struct ess_cuda_ctx {
     int device;
     ess_filter filter;
@@ -114,6 +157,7 @@ typedef struct ess_cuda_ctx {
      * HYBRID): d_use_nodes is lbvh.d_nodes or d_tree_foreign, NULL for an
      * empty tree; use_stack is the traversal stack the tree's height needs. */
     ess_cuda_lbvh lbvh;
+    ess_cuda_kd kd;
     ess_node *d_tree_foreign;
     size_t tree_foreign_cap;   /* nodes */
     const ess_node *d_use_nodes;
@@ -234,6 +278,29 @@ void ess_cuda_free_grid(ess_cuda_ctx *c);
 ess_status ess_cuda_lbvh_build(ess_cuda_ctx *c, const ess_build_params *params, ess_hierarchy *tree,
                                ess_phases *ph, ess_error *err);
 void ess_cuda_free_lbvh(ess_cuda_ctx *c);
+/* The per-voxel occupancy as bits into d_bits: words of 32 voxels along x,
+ * ceil(dims[0]/32) words per row, rows (y, z) with y fastest, bits past the
+ * row's end zero. Asynchronous on the stream. */
+ess_status ess_cuda_classify_maskbits(ess_cuda_ctx *c, uint32_t *d_bits, ess_error *err);
+/* k-d trees on the macro-cell raster (kd_rule.h): builder is
+ * ESS_KD_BUILDER_BINNED or ESS_KD_BUILDER_PARALLEL (backend.cu resolves the
+ * default and refuses the sweep). ess_cuda_kd_build validates the
+ * parameters, runs the cells pass (phases classify, cells) and the builder
+ * (split, download); it leaves the occupancy bits in c->d_maskbits. */
+ess_status ess_cuda_kd_build(ess_cuda_ctx *c, const ess_build_params *p, int builder, ess_hierarchy *tree,
+                             ess_phases *ph, ess_error *err);
+ess_status ess_cuda_kd_cells(ess_cuda_ctx *c, ess_phases *ph, ess_error *err);
+/* The union of all cell boxes (the root's tight box); needs n > 0. */
+ess_status ess_cuda_kd_root(ess_cuda_ctx *c, int32_t lo[3], int32_t hi[3], ess_error *err);
+ess_status ess_cuda_kd_binned(ess_cuda_ctx *c, const ess_build_params *p, ess_hierarchy *tree, ess_phases *ph,
+                              ess_error *err);
+ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_hierarchy *tree, ess_phases *ph,
+                                ess_error *err);
+/* Hybrid: the tree of p by builder plus the grid of p->cell cells (flags
+ * only) from the same occupancy. */
+ess_status ess_cuda_hybrid_build(ess_cuda_ctx *c, const ess_build_params *p, int builder, ess_accel *out,
+                                 ess_phases *ph, ess_error *err);
+void ess_cuda_free_kd(ess_cuda_ctx *c);
 ess_status ess_cuda_use_accel(void *ctx, const ess_accel *accel, ess_phases *ph, ess_error *err);
 ess_status ess_cuda_render(void *ctx, const ess_camera *cam, const ess_render_params *rp,
                            float *rgba, ess_frame_result *res, ess_error *err);

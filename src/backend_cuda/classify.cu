@@ -421,6 +421,37 @@ ess_status ess_cuda_classify_bricks(ess_cuda_ctx *c, uint32_t B, uint8_t *d_flag
     }
 }
 
+/* The pass with the bit mask only (the k-d builders' occupancy, kd_cells.cu):
+ * the layout classify's mask download reads, left on the device. */
+ess_status ess_cuda_classify_maskbits(ess_cuda_ctx *c, uint32_t *d_bits, ess_error *err)
+{
+    if (!c->vol || !c->have_tf)
+        return ess_fail(err, ESS_E_INTERNAL, "cuda classify: called before load_volume/set_tf");
+    if (!d_bits) return ess_fail(err, ESS_E_INTERNAL, "cuda classify: no bit mask given");
+    classify_args a;
+    a.dx = c->dims[0];
+    a.dy = c->dims[1];
+    a.dz = c->dims[2];
+    a.lut = c->lut;
+    a.prefix = c->d_prefix;
+    a.counters = c->d_counters;
+    a.words_per_row = (uint32_t)((a.dx + 31) / 32);
+    a.maskbits = d_bits;
+    a.bflags = NULL;
+    a.bB = 1;
+    a.nbx = a.nby = 0;
+    if ((a.dy + CL_TY - 1) / CL_TY > 65535 || (a.dz + CL_ZR - 1) / CL_ZR > 65535)
+        return ess_fail(err, ESS_E_BACKEND, "cuda classify: volume too tall for the launch grid");
+    ESS_CU(err, cudaMemsetAsync(c->d_counters, 0, 2 * sizeof(unsigned long long), c->stream),
+           "cudaMemsetAsync(classify counters)");
+    switch (c->dtype) {
+    case ESS_VOXEL_U8: return launch_classify<unsigned char, false>(c, a, err);
+    case ESS_VOXEL_U16: return launch_classify<unsigned short, false>(c, a, err);
+    case ESS_VOXEL_I16: return launch_classify<short, false>(c, a, err);
+    default: return launch_classify<float, false>(c, a, err);
+    }
+}
+
 ess_status ess_cuda_classify(void *ctx, uint8_t *mask, ess_classify_result *res, ess_phases *ph,
                              ess_error *err)
 {

@@ -8,6 +8,9 @@
  * their own; they are at least as tight as the range grid's, whose halo
  * range can be visible when no single neighbourhood is.
  *
+ * The tree may come from any k-d builder (p->builder): the cells need only
+ * the classified bricks, which every builder keeps alive for them.
+ *
  * The cells are derived while the SVTs still exist, each in O(1) for cells
  * inside one brick: the brick's kind decides empty and full bricks outright,
  * a mixed brick answers from a few bit rows or with 8 table lookups. So
@@ -28,7 +31,8 @@ typedef struct cells_job {
 } cells_job;
 
 /* Small local boxes read the bit rows (one word per row, stop at the first
- * hit); larger ones ask the brick's table (8 lookups). */
+ * hit); larger ones ask the brick's table (8 lookups) when the builder made
+ * the tables (the sweep; the raster builders need none). */
 #define ROWS_MAX 64
 
 /* 1 iff the box [lo, hi) (inside the volume, non-empty) holds an occupied
@@ -57,7 +61,9 @@ static int box_occupied(const omp_svt *s, const int32_t lo[3], const int32_t hi[
                     l[a] = gl[a] - o[a];
                     h[a] = gh[a] - o[a];
                 }
-                if ((h[1] - l[1]) * (h[2] - l[2]) <= ROWS_MAX) {
+                /* the raster builders skip the tables: rows only, at most
+                 * one pass over the brick's bits per cell */
+                if (!s->table || (h[1] - l[1]) * (h[2] - l[2]) <= ROWS_MAX) {
                     const uint32_t m = (h[0] == SVT_BRICK ? 0xffffffffu : (1u << h[0]) - 1u) & ~((1u << l[0]) - 1u);
                     const uint32_t *bits = s->bits + (uint64_t)slot * SVT_WORDS;
                     for (int32_t z = l[2]; z < h[2]; z++)

@@ -17,13 +17,21 @@
  *
  * Subtrees are built as OpenMP tasks and a large node's pass is split over
  * tasks by brick slices; nodes are numbered only at the end, breadth first,
- * so the array is the same for any thread count. */
+ * so the array is the same for any thread count.
+ *
+ * Halting, the 1/1000 rule and the max-leaf-size cut (on the plane lattice)
+ * are those of essbench/kd_rule.h, which the raster builders (binned,
+ * parallel: kd_cells.h) use too; omp_kd_build_visit dispatches on the
+ * builder, so with --plane-step 8 the sweep makes the raster builders' tree
+ * when their bins reach every raster plane. */
 #include <limits.h>
 #include <omp.h>
 #include <stdatomic.h>
 #include <stdlib.h>
 #include <string.h>
 
+#include "essbench/kd_rule.h"
+#include "kd_cells.h"
 #include "svt.h"
 
 /* ---- the node pool: stable addresses while tasks allocate ---------------- */
@@ -445,9 +453,8 @@ static void build_node(kd_job *J, uint32_t id, int depth)
     memcpy(lo, n->lo, sizeof lo);
     memcpy(hi, n->hi, sizeof hi);
     const uint64_t vol = box_vol(lo, hi);
-    /* Halting rules first; the renderers' stack bounds the height. */
-    if (depth >= ESS_HIERARCHY_MAX_HEIGHT) return;
-    if (J->deep ? vol <= 512u : vol * 10u < J->root_vol) return;
+    /* Halting rules first (shared with the raster builders). */
+    if (ess_kd_halts(vol, depth, J->deep, J->root_vol)) return;
     kd_slabs sl;
     if (!node_slabs(J, lo, hi, &sl)) {
         atomic_store(&J->failed, 1);
@@ -463,17 +470,12 @@ static void build_node(kd_job *J, uint32_t id, int depth)
     uint64_t cost = 0;
     int axis = -1;
     int32_t plane = 0;
-    int split = best_plane(J, &sl, lo, hi, vl, &cost, &axis, &plane) && (vol - cost) * 1000u >= vol;
+    int split = best_plane(J, &sl, lo, hi, vl, &cost, &axis, &plane) && ess_kd_worth(vol, cost);
     free(vl);
-    if (!split && J->mls3 && vol > J->mls3) {
-        /* Max leaf size: a leaf by the cost function that is too large is cut
-         * in the middle of its longest axis (lowest axis on ties). */
-        axis = 0;
-        for (int a = 1; a < 3; a++)
-            if (hi[a] - lo[a] > hi[axis] - lo[axis]) axis = a;
-        plane = lo[axis] + (hi[axis] - lo[axis]) / 2;
-        split = 1;
-    }
+    /* Max leaf size: a leaf by the cost function that is too large is cut
+     * near the middle of its longest axis, on the plane lattice (with step 1
+     * exactly lo + extent/2); a node without a lattice plane stays a leaf. */
+    if (!split && J->mls3 && vol > J->mls3) split = ess_kd_middle_cut(lo, hi, J->step, &axis, &plane);
     int32_t cl[2][3], ch[2][3];
     if (split) {
         const int32_t k = plane - lo[axis], E = hi[axis] - lo[axis];
@@ -551,13 +553,53 @@ ess_status omp_kd_build(omp_ctx *c, const ess_build_params *p, ess_hierarchy *tr
     return omp_kd_build_visit(c, p, tree, ph, NULL, NULL, err);
 }
 
+/* The raster builders (binned, parallel): classify, cells, split; the SVT
+ * tables are not needed (the visitor reads the bricks' bits). */
+static ess_status raster_build(omp_ctx *c, const ess_build_params *p, int builder, ess_hierarchy *tree,
+                               ess_phases *ph, omp_svt_visitor visit, void *arg, ess_error *err)
+{
+    if (p->bins < 2 || p->bins > ESS_KD_MAX_BINS)
+        return ess_fail(err, ESS_E_USAGE, "omp kd: --bins %u is outside 2..%d", p->bins, ESS_KD_MAX_BINS);
+    omp_svt s;
+    double t0 = omp_now_ms();
+    ess_status st = omp_svt_classify(c->vol, &c->lut, c->alpha_prefix, &s, err);
+    if (st) return st;
+    double t1 = omp_now_ms();
+    ess_phases_add(ph, "classify", t1 - t0);
+    omp_kd_cells cells;
+    st = omp_kd_cells_build(&s, c->threads, &cells, err);
+    double t2 = omp_now_ms();
+    /* the hybrid's grid phase is "cells" too: there the macro cells are "kd_cells" */
+    ess_phases_add(ph, visit ? "kd_cells" : "cells", t2 - t1);
+    if (st) {
+        omp_svt_free(&s);
+        return st;
+    }
+    if (!visit) omp_svt_free(&s); /* the bricks' bits are no longer needed */
+    st = builder == ESS_KD_BUILDER_BINNED ? omp_kd_binned_build(&cells, p, c->threads, tree, err)
+                                          : omp_kd_parallel_build(&cells, p, c->threads, tree, err);
+    omp_kd_cells_free(&cells);
+    ess_phases_add(ph, "split", omp_now_ms() - t2);
+    if (visit) {
+        if (!st) st = visit(&s, arg, err);
+        omp_svt_free(&s);
+    }
+    if (st) ess_hierarchy_free(tree);
+    return st;
+}
+
 ess_status omp_kd_build_visit(omp_ctx *c, const ess_build_params *p, ess_hierarchy *tree, ess_phases *ph,
                               omp_svt_visitor visit, void *arg, ess_error *err)
 {
     tree->nodes = NULL;
     tree->count = 0;
-    if (p->plane_step < 1) return ess_fail(err, ESS_E_USAGE, "omp kd: --plane-step must be >= 1");
     if (p->mls > 2048) return ess_fail(err, ESS_E_USAGE, "omp kd: --mls %u is larger than 2048", p->mls);
+    const int builder = p->builder == ESS_KD_BUILDER_DEFAULT ? ESS_KD_BUILDER_SWEEP : p->builder;
+    if (builder == ESS_KD_BUILDER_BINNED || builder == ESS_KD_BUILDER_PARALLEL)
+        return raster_build(c, p, builder, tree, ph, visit, arg, err);
+    if (builder != ESS_KD_BUILDER_SWEEP) return ess_fail(err, ESS_E_USAGE, "omp kd: unknown builder %d", builder);
+    if (p->plane_step < 1 || p->plane_step > ESS_MAX_AXIS)
+        return ess_fail(err, ESS_E_USAGE, "omp kd: --plane-step %u is outside 1..%u", p->plane_step, ESS_MAX_AXIS);
     omp_svt s;
     double t0 = omp_now_ms();
     ess_status st = omp_svt_classify(c->vol, &c->lut, c->alpha_prefix, &s, err);

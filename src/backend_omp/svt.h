@@ -70,7 +70,9 @@ uint64_t omp_svt_count(const omp_svt *s, const int32_t lo[3], const int32_t hi[3
  * box covers many of them and the caller is not in a parallel region. */
 int omp_svt_tight(const omp_svt *s, const int32_t lo[3], const int32_t hi[3], int32_t tlo[3], int32_t thi[3]);
 
-/* The k-d tree builder (kd.c): classify, svt and split phases. */
+/* The k-d tree builder (kd.c), dispatching on p->builder: sweep (or
+ * DEFAULT) with phases classify, svt, split; binned and parallel
+ * (kd_cells.h) with classify, cells, split. */
 ess_status omp_kd_build(omp_ctx *c, const ess_build_params *p, ess_hierarchy *tree, ess_phases *ph,
                         ess_error *err);
 
@@ -79,7 +81,11 @@ ess_status omp_kd_build(omp_ctx *c, const ess_build_params *p, ess_hierarchy *tr
  * bricks and their tables still alive; its failure fails the build. */
 typedef ess_status (*omp_svt_visitor)(const omp_svt *s, void *arg, ess_error *err);
 
-/* omp_kd_build, then visit(s, arg) before the SVTs are freed. */
+/* omp_kd_build, then visit(s, arg) before the SVTs are freed. The sweep
+ * builder leaves the tables (omp_svt_tables) built, the raster builders
+ * (binned, parallel) only the classification: a visitor must cope with
+ * s->table == NULL. With a visitor the raster builders' macro-cell phase is
+ * "kd_cells" (the visitor's own may be "cells"). */
 ess_status omp_kd_build_visit(omp_ctx *c, const ess_build_params *p, ess_hierarchy *tree, ess_phases *ph,
                               omp_svt_visitor visit, void *arg, ess_error *err);
 

@@ -1,0 +1,155 @@
+/* What the CUDA k-d builders share (kd_cells.cu, kd_binned.cu,
+ * kd_parallel.cu, hybrid.cu): the macro cells' encoding, box atomics and
+ * the memory helpers. The split rule itself is include/essbench/kd_rule.h,
+ * the same code the OpenMP builders and the tests run.
+ *
+ * A non-empty 8^3 cell is a pair (key, box): key its Morton code (x in bit
+ * 0 of each bit triple, 21 bits per axis), box its tight voxel box inside
+ * the cell packed in 18 bits (3 bits per face: the low corner and the last
+ * occupied voxel, cell-local), so that a cell moves as 12 bytes. */
+#ifndef ESSBENCH_CUDA_KD_CUH
+#define ESSBENCH_CUDA_KD_CUH
+
+#include "backend.cuh"
+#include "essbench/kd_rule.h"
+
+#define KD_AXIS_BITS 21
+#define KD_FULL 0xffffffffu
+
+#define KD_HD __host__ __device__ __forceinline__
+#ifdef __CUDA_ARCH__
+#define KD_LDG(p) __ldg(p)
+#else
+#define KD_LDG(p) (*(p))
+#endif
+
+KD_HD uint64_t kd_spread3(uint64_t x)
+{
+    x &= 0x1fffffull;
+    x = (x | x << 32) & 0x1f00000000ffffull;
+    x = (x | x << 16) & 0x1f0000ff0000ffull;
+    x = (x | x << 8) & 0x100f00f00f00f00full;
+    x = (x | x << 4) & 0x10c30c30c30c30c3ull;
+    x = (x | x << 2) & 0x1249249249249249ull;
+    return x;
+}
+
+KD_HD int32_t kd_compact3(uint64_t x)
+{
+    x &= 0x1249249249249249ull;
+    x = (x ^ (x >> 2)) & 0x10c30c30c30c30c3ull;
+    x = (x ^ (x >> 4)) & 0x100f00f00f00f00full;
+    x = (x ^ (x >> 8)) & 0x1f0000ff0000ffull;
+    x = (x ^ (x >> 16)) & 0x1f00000000ffffull;
+    x = (x ^ (x >> 32)) & 0x1fffffull;
+    return (int32_t)x;
+}
+
+KD_HD uint64_t kd_morton(int32_t x, int32_t y, int32_t z)
+{
+    return kd_spread3((uint64_t)x) | kd_spread3((uint64_t)y) << 1 | kd_spread3((uint64_t)z) << 2;
+}
+
+/* The cell index along axis a of a key. */
+KD_HD int32_t kd_cell_axis(uint64_t key, int a) { return kd_compact3(key >> a); }
+
+KD_HD void kd_cell_of(uint64_t key, int32_t c[3])
+{
+    for (int a = 0; a < 3; a++) c[a] = kd_compact3(key >> a);
+}
+
+/* Packs the cell-local box [l, h] (inclusive, 0..7 per axis). */
+KD_HD uint32_t kd_pack_box(const int32_t l[3], const int32_t h[3])
+{
+    uint32_t p = 0;
+    for (int a = 0; a < 3; a++) p |= (uint32_t)l[a] << (3 * a) | (uint32_t)h[a] << (9 + 3 * a);
+    return p;
+}
+
+/* The voxel box [lo, hi) of the cell c with packed local box p. */
+KD_HD void kd_cell_box(const int32_t c[3], uint32_t p, ess_kd_box *b)
+{
+    for (int a = 0; a < 3; a++) {
+        b->lo[a] = (c[a] << ESS_KD_CELL_LOG) + (int32_t)((p >> (3 * a)) & 7u);
+        b->hi[a] = (c[a] << ESS_KD_CELL_LOG) + (int32_t)((p >> (9 + 3 * a)) & 7u) + 1;
+    }
+}
+
+#ifdef __CUDACC__
+/* Union into a box that other threads update too (global or shared). */
+__device__ __forceinline__ void kd_atomic_union(ess_kd_box *d, const ess_kd_box &b)
+{
+    for (int a = 0; a < 3; a++) {
+        atomicMin(&d->lo[a], b.lo[a]);
+        atomicMax(&d->hi[a], b.hi[a]);
+    }
+}
+
+/* The union over the whole warp (every lane calls it; an empty box is the
+ * identity). */
+__device__ __forceinline__ void kd_warp_union(ess_kd_box &b)
+{
+#pragma unroll
+    for (int o = 16; o > 0; o >>= 1)
+#pragma unroll
+        for (int a = 0; a < 3; a++) {
+            b.lo[a] = min(b.lo[a], __shfl_xor_sync(KD_FULL, b.lo[a], o));
+            b.hi[a] = max(b.hi[a], __shfl_xor_sync(KD_FULL, b.hi[a], o));
+        }
+}
+
+/* Fills count boxes with the empty box (slot arrays start empty). A
+ * template, so that each file that launches it has its own copy. */
+template <int = 0> __global__ void kd_clear_kernel(ess_kd_box *b, uint64_t count)
+{
+    const uint64_t i = (uint64_t)blockIdx.x * blockDim.x + threadIdx.x;
+    if (i < count) ess_kd_box_clear(&b[i]);
+}
+#endif
+
+/* The thread blocks covering items threads of a 1-D launch, or 0 if that
+ * exceeds the launch grid. */
+static inline unsigned kd_blocks(uint64_t items, unsigned threads)
+{
+    const uint64_t b = (items + threads - 1) / threads;
+    return b > 0x7fffffffull ? 0u : (unsigned)(b ? b : 1);
+}
+
+/* Grows a device buffer to at least bytes; the contents are not kept. The
+ * free memory is checked first, so that a build that cannot fit fails with
+ * the sizes (ESS_E_NOMEM), and a cudaMalloc failure says the same. */
+static inline ess_status kd_reserve(ess_cuda_ctx *c, void **p, size_t *cap, size_t bytes, const char *what,
+                                    ess_error *err)
+{
+    if (*p && *cap >= bytes) return ESS_OK;
+    if (*p) {
+        /* the stream may still read the old buffer */
+        ESS_CU(err, cudaStreamSynchronize(c->stream), "cuda kd: before regrowing %s", what);
+        cudaFree(*p);
+    }
+    *p = NULL;
+    *cap = 0;
+    size_t free_b = 0, total_b = 0;
+    char need[32], fr[32], tot[32];
+    ESS_CU(err, cudaMemGetInfo(&free_b, &total_b), "cudaMemGetInfo(device %d)", c->device);
+    if (bytes > free_b)
+        return ess_fail(err, ESS_E_NOMEM, "cuda kd: %s needs %s; %s has %s free of %s", what,
+                        ess_cuda_size_str(need, sizeof need, (double)bytes), c->device_name,
+                        ess_cuda_size_str(fr, sizeof fr, (double)free_b),
+                        ess_cuda_size_str(tot, sizeof tot, (double)total_b));
+    ESS_CU(err, cudaMalloc(p, bytes ? bytes : 1), "cudaMalloc(cuda kd: %s, %s)", what,
+           ess_cuda_size_str(need, sizeof need, (double)bytes));
+    *cap = bytes;
+    return ESS_OK;
+}
+
+static inline size_t kd_align(size_t b) { return (b + 255u) & ~(size_t)255u; }
+
+/* The small blocks in kd.d_small / kd.h_small. */
+typedef struct kd_small {
+    unsigned long long count;  /* cells pass: non-empty cells; hybrid: visible cells */
+    ess_kd_box box;            /* the root's union */
+    uint32_t next[2];          /* parallel: the next level's nodes and cells */
+} kd_small;
+
+#endif

@@ -1,0 +1,502 @@
+/* The parallel k-d builder (--builder parallel, the default on CUDA): the
+ * trees of the binned builder (kd_binned.cu, the same rule of kd_rule.h on
+ * the same cells), built breadth first, a whole level at a time, with no
+ * host round trip per node.
+ *
+ * The cells of a level's nodes are kept partitioned in contiguous
+ * segments, in node order (the sorted cells are the root's segment); a
+ * node_of array names each cell's node. Per level, with count nodes and
+ * cells cells (nothing on the host depends on a node):
+ *
+ *   reduce   a warp per 256 consecutive cells: each lane folds its cells
+ *            into one running box per axis while (node, slot) stays the
+ *            same (consecutive cells of a segment are Morton neighbours, so
+ *            it mostly does), and flushes it with atomic min/max into the
+ *            node's slots in global memory; a warp whose lanes all end on
+ *            the same (node, slot) first unites their boxes with shuffles
+ *            and flushes once. No shared memory: the cost does not grow
+ *            with --bins, and a level of a million two-cell nodes costs
+ *            what a level of one big node costs.
+ *   choose   a thread per node: ess_kd_choose on its slots (read in place),
+ *            then the slots are cleared for the next level (all slots are
+ *            empty at the start of every level: a fresh allocation is
+ *            filled once).
+ *   scan     CUB exclusive sum of the child counts (0 or 2) -> the
+ *            children's indices in the next level.
+ *   scan     CUB exclusive sum over the cells of 1 (goes left) or 2^32
+ *            (goes right) -> S; left and right ranks in one 64-bit sum.
+ *   emit     a thread per node: its output node (first_child known now),
+ *            its children's records (boxes, plans, halting, segments from
+ *            S at its segment's ends).
+ *   scatter  a thread per cell: stable into its child's segment; cells of
+ *            leaves are dropped.
+ * then one 8-byte readback (the next level's nodes and cells) sizes the
+ * next launches. Levels are appended in order and a level's children in
+ * parent order, which is exactly the breadth-first numbering of
+ * src/backend_omp/kd.c's layout(): the output array needs no reordering.
+ *
+ * A node with segment [b, e): its kept cells before b are lo(S[b]) +
+ * hi(S[b]) (every earlier kept cell belongs to an earlier node), so its
+ * left child's segment starts there with lo(S[e]) - lo(S[b]) cells and its
+ * right child's follows with hi(S[e]) - hi(S[b]); a left cell i goes to
+ * hi(S[b]) + lo(S[i]), a right one to lo(S[e]) + hi(S[i]).
+ *
+ * The slots: ess_kd_choose reads slot s of axis a at a * ESS_KD_MAX_SLOTS +
+ * s, s <= N. Nodes are laid out in groups of G = 256 / (N + 1) that share
+ * one 3 x 256 block, node r of a group at offset r (N + 1) in each axis'
+ * row: 3 (N + 1) boxes a node for N + 1 dividing 256, 360 bytes at 4 bins.
+ *
+ * The kernels other than the reduce are thin loops over host-and-device
+ * item functions (kp_choose_node, kp_emit_node, kp_scatter_cell, kp_side),
+ * as in lbvh.cu, so the level loop can be run item by item on the host to
+ * check it.
+ *
+ * Memory: per cell 8 (node ids, two buffers) + 8 (S) bytes besides the
+ * cells' own 24; per node of the widest level 2 x 84 (records) + 60
+ * (decision) + 4 (child index) + slots; the output, 32 bytes a node, grows
+ * with the tree. Phases: split (events around the levels), download. */
+#include <stdlib.h>
+#include <string.h>
+
+#include <cub/device/device_scan.cuh>
+#include <thrust/iterator/counting_iterator.h>
+#include <thrust/iterator/transform_iterator.h>
+
+#include "kd.cuh"
+
+#define KP_THREADS 256
+#define KP_K 8                       /* cells per lane of the reduce */
+#define KP_CH (32 * KP_K)            /* cells per warp of the reduce */
+#define KP_NONE 0xffffffffu
+
+/* A node of the level being built. */
+struct kp_node {
+    int32_t lo[3], hi[3];      /* tight box */
+    ess_kd_plan plan;          /* rasters, bins, middle cut */
+    uint32_t seg_begin, seg_count;
+    uint32_t parent;           /* output index; UINT32_MAX for the root */
+    int32_t depth;             /* root: 1 */
+    int32_t halts;             /* a leaf before any reduction (ess_kd_halts) */
+    int32_t pad;
+};
+
+/* Node j's slot block (see the header comment). */
+KD_HD ess_kd_box *kp_slots_of(ess_kd_box *slots, uint32_t j, int N)
+{
+    const uint32_t G = ESS_KD_MAX_SLOTS / (uint32_t)(N + 1);
+    return slots + (size_t)(j / G) * (3 * ESS_KD_MAX_SLOTS) + (size_t)(j % G) * (size_t)(N + 1);
+}
+
+static size_t kp_slot_boxes(uint32_t count, int N)
+{
+    const uint32_t G = ESS_KD_MAX_SLOTS / (uint32_t)(N + 1);
+    return (size_t)((count + G - 1) / G) * (3 * ESS_KD_MAX_SLOTS);
+}
+
+/* ---- reduce ------------------------------------------------------------------- */
+
+__global__ void __launch_bounds__(KP_THREADS, 3)
+    kp_reduce_kernel(const uint64_t *keys, const uint32_t *boxes, const uint32_t *node_of, uint32_t cells,
+                     const kp_node *nodes, ess_kd_box *slots, int N)
+{
+    const int lane = threadIdx.x & 31;
+    const uint64_t base = ((uint64_t)blockIdx.x * blockDim.x + threadIdx.x - lane) * KP_K;
+    uint32_t run = KP_NONE;            /* the node of the running boxes */
+    int32_t rs[3] = {0, 0, 0};         /* their slots */
+    ess_kd_box acc[3];
+    uint32_t cj = KP_NONE;             /* the node whose plan is loaded */
+    ess_kd_plan plan;
+    int halts = 1;
+    for (int k = 0; k < KP_K; k++) {
+        const uint64_t i = base + (uint64_t)k * 32 + (uint64_t)lane;
+        if (i >= cells) break;
+        const uint32_t j = node_of[i];
+        if (j != cj) {
+            cj = j;
+            halts = nodes[j].halts;
+            plan = nodes[j].plan;
+        }
+        if (halts) continue;
+        int32_t c[3];
+        kd_cell_of(keys[i], c);
+        ess_kd_box b;
+        kd_cell_box(c, boxes[i], &b);
+#pragma unroll
+        for (int a = 0; a < 3; a++) {
+            const int32_t s = ess_kd_slot(&plan, a, c[a]);
+            if (j == run && s == rs[a]) {
+                ess_kd_box_union(&acc[a], &b);
+            } else {
+                if (run != KP_NONE) kd_atomic_union(kp_slots_of(slots, run, N) + a * ESS_KD_MAX_SLOTS + rs[a], acc[a]);
+                rs[a] = s;
+                acc[a] = b;
+            }
+        }
+        run = j;
+    }
+    /* The lanes' last runs: one flush for the warp where they all agree. */
+    const int valid = run != KP_NONE;
+    const unsigned vm = __ballot_sync(KD_FULL, valid);
+    if (!vm) return;
+    const int leader = __ffs((int)vm) - 1;
+    const uint32_t lj = __shfl_sync(KD_FULL, run, leader);
+#pragma unroll
+    for (int a = 0; a < 3; a++) {
+        const int32_t ls = __shfl_sync(KD_FULL, rs[a], leader);
+        if (__all_sync(KD_FULL, !valid || (run == lj && rs[a] == ls))) {
+            ess_kd_box b = acc[a];
+            if (!valid) ess_kd_box_clear(&b);
+            kd_warp_union(b);
+            if (lane == leader) kd_atomic_union(kp_slots_of(slots, lj, N) + a * ESS_KD_MAX_SLOTS + ls, b);
+        } else if (valid) {
+            kd_atomic_union(kp_slots_of(slots, run, N) + a * ESS_KD_MAX_SLOTS + rs[a], acc[a]);
+        }
+    }
+}
+
+/* ---- choose ------------------------------------------------------------------- */
+
+/* Node j's decision; its slots are left empty for the next level. */
+KD_HD void kp_choose_node(const kp_node *nodes, uint32_t j, ess_kd_box *slots, int N, ess_kd_choice *dec)
+{
+    const kp_node *n = &nodes[j];
+    ess_kd_choice ch;
+    ch.split = 0;
+    ch.axis = -1;
+    ch.plane = 0;
+    ess_kd_box_clear(&ch.child[0]);
+    ess_kd_box_clear(&ch.child[1]);
+    if (!n->halts) {
+        ess_kd_box *s = kp_slots_of(slots, j, N);
+        ch = ess_kd_choose(&n->plan, n->lo, n->hi, s);
+        for (int a = 0; a < 3; a++)
+            for (int t = 0; t <= N; t++) ess_kd_box_clear(&s[a * ESS_KD_MAX_SLOTS + t]);
+    }
+    dec[j] = ch;
+}
+
+__global__ void __launch_bounds__(KP_THREADS)
+    kp_choose_kernel(const kp_node *nodes, uint32_t count, ess_kd_box *slots, int N, ess_kd_choice *dec)
+{
+    const uint32_t j = blockIdx.x * blockDim.x + threadIdx.x;
+    if (j < count) kp_choose_node(nodes, j, slots, N, dec);
+}
+
+/* ---- the scans' inputs (counting iterators through these) -------------------------- */
+
+struct kp_child_count {
+    const ess_kd_choice *dec;
+    uint32_t count;
+    __host__ __device__ uint32_t operator()(uint32_t j) const { return j < count && dec[j].split ? 2u : 0u; }
+};
+
+/* The side of cell i: 0 dropped (its node is a leaf), 1 left, 2^32 right. */
+KD_HD uint64_t kp_side(const uint64_t *keys, const uint32_t *node_of, const ess_kd_choice *dec, uint64_t i)
+{
+    const ess_kd_choice *d = &dec[node_of[i]];
+    if (!d->split) return 0u;
+    return kd_cell_axis(keys[i], d->axis) < (d->plane >> ESS_KD_CELL_LOG) ? 1ull : 1ull << 32;
+}
+
+struct kp_cell_side {
+    const uint64_t *keys;
+    const uint32_t *node_of;
+    const ess_kd_choice *dec;
+    uint32_t cells;
+    __host__ __device__ uint64_t operator()(uint32_t i) const
+    {
+        return i < cells ? kp_side(keys, node_of, dec, i) : 0ull;
+    }
+};
+
+typedef thrust::transform_iterator<kp_child_count, thrust::counting_iterator<uint32_t>> kp_child_it;
+typedef thrust::transform_iterator<kp_cell_side, thrust::counting_iterator<uint32_t>> kp_side_it;
+
+/* ---- emit, scatter ---------------------------------------------------------------- */
+
+struct kp_level {
+    uint32_t count, cells, base;   /* nodes, cells, output index of the first node */
+    int N, deep;
+    uint64_t mls3, root_vol;
+};
+
+/* Node j's output node and its children's records; node 0 also writes the
+ * next level's size. */
+KD_HD void kp_emit_node(const kp_level &L, const kp_node *nodes, const ess_kd_choice *dec, const uint32_t *child,
+                        const uint64_t *S, ess_node *out, kp_node *next, uint32_t *readback, uint32_t j)
+{
+    if (j == 0) {
+        const uint64_t t = S[L.cells];
+        readback[0] = child[L.count];
+        readback[1] = (uint32_t)t + (uint32_t)(t >> 32);
+    }
+    const kp_node &n = nodes[j];
+    const ess_kd_choice &d = dec[j];
+    ess_node o;
+    for (int a = 0; a < 3; a++) {
+        o.lo[a] = n.lo[a];
+        o.hi[a] = n.hi[a];
+    }
+    o.first_child = d.split ? L.base + L.count + child[j] : 0u;
+    o.parent = n.parent;
+    out[L.base + j] = o;
+    if (!d.split) return;
+    const uint64_t Sb = S[n.seg_begin], Se = S[n.seg_begin + n.seg_count];
+    const uint32_t lb = (uint32_t)Sb, rb = (uint32_t)(Sb >> 32), le = (uint32_t)Se, re = (uint32_t)(Se >> 32);
+    for (int s = 0; s < 2; s++) {
+        kp_node m;
+        for (int a = 0; a < 3; a++) {
+            m.lo[a] = d.child[s].lo[a];
+            m.hi[a] = d.child[s].hi[a];
+        }
+        m.depth = n.depth + 1;
+        m.parent = L.base + j;
+        m.halts = ess_kd_halts(ess_kd_volume(m.lo, m.hi), m.depth, L.deep, L.root_vol);
+        m.plan = ess_kd_plan_of(m.lo, m.hi, L.N, L.mls3);
+        m.seg_begin = s ? le + rb : lb + rb;
+        m.seg_count = s ? re - rb : le - lb;
+        m.pad = 0;
+        next[child[j] + (uint32_t)s] = m;
+    }
+}
+
+__global__ void __launch_bounds__(KP_THREADS)
+    kp_emit_kernel(kp_level L, const kp_node *nodes, const ess_kd_choice *dec, const uint32_t *child, const uint64_t *S,
+                   ess_node *out, kp_node *next, uint32_t *readback)
+{
+    const uint32_t j = blockIdx.x * blockDim.x + threadIdx.x;
+    if (j < L.count) kp_emit_node(L, nodes, dec, child, S, out, next, readback, j);
+}
+
+/* Cell i into its child's segment (stable), unless its node is a leaf. */
+KD_HD void kp_scatter_cell(uint32_t i, const uint64_t *keys, const uint32_t *boxes, const uint32_t *node_of,
+                           const kp_node *nodes, const ess_kd_choice *dec, const uint32_t *child, const uint64_t *S,
+                           uint64_t *nkeys, uint32_t *nboxes, uint32_t *nnode_of)
+{
+    const uint64_t side = kp_side(keys, node_of, dec, i);
+    if (!side) return;
+    const uint32_t j = node_of[i];
+    const uint64_t Si = S[i];
+    uint32_t dst;
+    if (side == 1u) dst = (uint32_t)(S[nodes[j].seg_begin] >> 32) + (uint32_t)Si;
+    else dst = (uint32_t)S[nodes[j].seg_begin + nodes[j].seg_count] + (uint32_t)(Si >> 32);
+    nkeys[dst] = keys[i];
+    nboxes[dst] = boxes[i];
+    nnode_of[dst] = child[j] + (side == 1u ? 0u : 1u);
+}
+
+__global__ void __launch_bounds__(KP_THREADS)
+    kp_scatter_kernel(uint32_t cells, const uint64_t *keys, const uint32_t *boxes, const uint32_t *node_of,
+                      const kp_node *nodes, const ess_kd_choice *dec, const uint32_t *child, const uint64_t *S,
+                      uint64_t *nkeys, uint32_t *nboxes, uint32_t *nnode_of)
+{
+    const uint32_t i = blockIdx.x * blockDim.x + threadIdx.x;
+    if (i < cells) kp_scatter_cell(i, keys, boxes, node_of, nodes, dec, child, S, nkeys, nboxes, nnode_of);
+}
+
+/* ---- the builder -------------------------------------------------------------------- */
+
+/* The per-build arrays, sized by the n cells: node ids (two buffers), S, CUB's scratch. */
+struct kp_work {
+    uint32_t *node_of[2];
+    uint64_t *S;
+    void *temp;
+    size_t temp_bytes;
+};
+
+static size_t kp_carve_work(void *base, uint64_t n, size_t temp_bytes, kp_work *w)
+{
+    char *b = (char *)base;
+    size_t off = 0;
+    for (int k = 0; k < 2; k++) {
+        if (w) w->node_of[k] = (uint32_t *)(b + off);
+        off += kd_align(sizeof(uint32_t) * (size_t)n);
+    }
+    if (w) w->S = (uint64_t *)(b + off);
+    off += kd_align(sizeof(uint64_t) * (size_t)(n + 1));
+    if (w) {
+        w->temp = b + off;
+        w->temp_bytes = temp_bytes;
+    }
+    return off + kd_align(temp_bytes);
+}
+
+/* Grows the output array to at least bytes, keeping its first used bytes. */
+static ess_status kp_grow_out(ess_cuda_ctx *c, size_t used, size_t bytes, ess_error *err)
+{
+    ess_cuda_kd *K = &c->kd;
+    if (K->d_out && K->out_cap >= bytes) return ESS_OK;
+    void *old = K->d_out;
+    K->d_out = NULL;
+    K->out_cap = 0;
+    ess_status st = kd_reserve(c, &K->d_out, &K->out_cap, bytes, "the k-d tree's nodes", err);
+    if (st) {
+        if (old) cudaFree(old);
+        return st;
+    }
+    if (old) {
+        cudaError_t e = used ? ess_cuda_copy(c, K->d_out, old, used, cudaMemcpyDeviceToDevice) : cudaSuccess;
+        cudaFree(old);
+        if (e != cudaSuccess) return ess_cuda_fail(err, e, "cudaMemcpyAsync(cuda kd: moving %zu bytes of nodes)", used);
+    }
+    return ESS_OK;
+}
+
+/* A per-level array of at least need elements of size bytes, doubling. */
+static ess_status kp_level_array(ess_cuda_ctx *c, void **p, size_t *cap, size_t need, size_t size, const char *what,
+                                 ess_error *err)
+{
+    if (*p && *cap >= need * size) return ESS_OK;
+    size_t want = need * size, dbl = 2 * *cap;
+    return kd_reserve(c, p, cap, want > dbl ? want : dbl, what, err);
+}
+
+ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_hierarchy *tree, ess_phases *ph,
+                                ess_error *err)
+{
+    ess_cuda_kd *K = &c->kd;
+    const uint64_t n = K->n;
+    const int N = (int)p->bins;
+    kp_level L;
+    L.N = N;
+    L.deep = p->halt == ESS_HALT_DEEP;
+    L.mls3 = (uint64_t)p->mls * p->mls * p->mls;
+
+    /* CUB's scratch for the larger of the two scans (the node scan has at
+     * most n + 1 items too: every node of a level owns a cell) */
+    size_t tb_cells = 0, tb_nodes = 0;
+    {
+        kp_side_it si(thrust::counting_iterator<uint32_t>(0), kp_cell_side{NULL, NULL, NULL, 0});
+        kp_child_it ci(thrust::counting_iterator<uint32_t>(0), kp_child_count{NULL, 0});
+        ESS_CU(err, cub::DeviceScan::ExclusiveSum(NULL, tb_cells, si, (uint64_t *)NULL, (uint32_t)(n + 1), c->stream),
+               "cub::DeviceScan::ExclusiveSum(size query, cells)");
+        ESS_CU(err, cub::DeviceScan::ExclusiveSum(NULL, tb_nodes, ci, (uint32_t *)NULL, (uint32_t)(n + 1), c->stream),
+               "cub::DeviceScan::ExclusiveSum(size query, nodes)");
+    }
+    const size_t temp_bytes = tb_cells > tb_nodes ? tb_cells : tb_nodes;
+    char what[160];
+    snprintf(what, sizeof what, "the parallel builder's per-cell arrays (%llu cells)", (unsigned long long)n);
+    ess_status st = kd_reserve(c, &K->d_work, &K->work_cap, kp_carve_work(NULL, n, temp_bytes, NULL), what, err);
+    if (st) return st;
+    kp_work W;
+    kp_carve_work(K->d_work, n, temp_bytes, &W);
+    kd_small *ds = (kd_small *)K->d_small, *hs = (kd_small *)K->h_small;
+
+    ESS_CU(err, cudaEventRecord(K->ev[0], c->stream), "cudaEventRecord(cuda kd split)");
+    /* the root */
+    kp_node root;
+    memset(&root, 0, sizeof root);
+    st = ess_cuda_kd_root(c, root.lo, root.hi, err);
+    if (st) return st;
+    L.root_vol = ess_kd_volume(root.lo, root.hi);
+    root.plan = ess_kd_plan_of(root.lo, root.hi, N, L.mls3);
+    root.seg_begin = 0;
+    root.seg_count = (uint32_t)n;
+    root.parent = UINT32_MAX;
+    root.depth = 1;
+    root.halts = ess_kd_halts(L.root_vol, 1, L.deep, L.root_vol);
+    int nb = 0;   /* node records of this level: d_lvl[nb] */
+    st = kp_level_array(c, &K->d_lvl[0], &K->lvl_cap[0], 1, sizeof(kp_node), "the k-d builder's level nodes", err);
+    if (st) return st;
+    ESS_CU(err, ess_cuda_copy(c, K->d_lvl[0], &root, sizeof root, cudaMemcpyHostToDevice), "cudaMemcpyAsync(cuda kd root)");
+    ESS_CU(err, cudaMemsetAsync(W.node_of[0], 0, sizeof(uint32_t) * (size_t)n, c->stream),
+           "cudaMemsetAsync(cuda kd root's cells)");
+
+    if (K->d_slots && K->slots_dirty) {
+        const uint64_t all = K->slots_cap / sizeof(ess_kd_box);
+        kd_clear_kernel<<<kd_blocks(all, KP_THREADS), KP_THREADS, 0, c->stream>>>((ess_kd_box *)K->d_slots, all);
+        ESS_CU_LAUNCH(err, "cuda kd clear kernel (slots)");
+    }
+    /* from here until the last level's choose, slots may hold boxes */
+    K->slots_dirty = 1;
+
+    uint32_t count = 1, cells = (uint32_t)n, base = 0;
+    int cc = K->cur, cn = 0;   /* cells: keys[cc]/boxes[cc], node_of[cn] */
+    for (int level = 1; count; level++) {
+        if (level > ESS_HIERARCHY_MAX_HEIGHT || (uint64_t)base + count > 2 * n)
+            return ess_fail(err, ESS_E_INTERNAL, "cuda kd parallel: level %d with %u nodes after %u (%llu cells)", level,
+                            count, base, (unsigned long long)n);
+        /* this level's arrays; the next level has at most 2 count nodes */
+        size_t out_need = sizeof(ess_node) * ((size_t)base + count);
+        st = kp_grow_out(c, sizeof(ess_node) * (size_t)base, out_need > K->out_cap ? 2 * out_need : out_need, err);
+        if (!st) st = kp_level_array(c, &K->d_dec, &K->dec_cap, count, sizeof(ess_kd_choice), "the k-d builder's decisions", err);
+        if (!st) st = kp_level_array(c, &K->d_child, &K->child_cap, (size_t)count + 1, sizeof(uint32_t),
+                                     "the k-d builder's child indices", err);
+        if (!st) st = kp_level_array(c, &K->d_lvl[nb ^ 1], &K->lvl_cap[nb ^ 1], 2 * (size_t)count, sizeof(kp_node),
+                                     "the k-d builder's level nodes", err);
+        if (st) return st;
+        const size_t nslots = kp_slot_boxes(count, N);
+        if (!K->d_slots || K->slots_cap < nslots * sizeof(ess_kd_box)) {
+            size_t dbl = K->slots_cap / sizeof(ess_kd_box) * 2, want = nslots > dbl ? nslots : dbl;
+            snprintf(what, sizeof what, "the k-d builder's slots (%u nodes at %d bins)", count, N);
+            st = kd_reserve(c, &K->d_slots, &K->slots_cap, want * sizeof(ess_kd_box), what, err);
+            if (st) return st;
+            const uint64_t all = K->slots_cap / sizeof(ess_kd_box);
+            kd_clear_kernel<<<kd_blocks(all, KP_THREADS), KP_THREADS, 0, c->stream>>>((ess_kd_box *)K->d_slots, all);
+            ESS_CU_LAUNCH(err, "cuda kd clear kernel (slots)");
+        }
+        const kp_node *nodes = (const kp_node *)K->d_lvl[nb];
+        kp_node *next = (kp_node *)K->d_lvl[nb ^ 1];
+        ess_kd_choice *dec = (ess_kd_choice *)K->d_dec;
+        uint32_t *child = (uint32_t *)K->d_child;
+        ess_kd_box *slots = (ess_kd_box *)K->d_slots;
+        const uint64_t *keys = K->keys[cc];
+        const uint32_t *boxes = K->boxes[cc];
+        const uint32_t *node_of = W.node_of[cn];
+        L.count = count;
+        L.cells = cells;
+        L.base = base;
+
+        const unsigned rblocks = kd_blocks(((uint64_t)cells + KP_CH - 1) / KP_CH * 32, KP_THREADS);
+        kp_reduce_kernel<<<rblocks, KP_THREADS, 0, c->stream>>>(keys, boxes, node_of, cells, nodes, slots, N);
+        ESS_CU_LAUNCH(err, "cuda kd parallel reduce kernel");
+        kp_choose_kernel<<<kd_blocks(count, KP_THREADS), KP_THREADS, 0, c->stream>>>(nodes, count, slots, N, dec);
+        ESS_CU_LAUNCH(err, "cuda kd parallel choose kernel");
+        size_t tb = W.temp_bytes;
+        kp_child_it ci(thrust::counting_iterator<uint32_t>(0), kp_child_count{dec, count});
+        ESS_CU(err, cub::DeviceScan::ExclusiveSum(W.temp, tb, ci, child, count + 1, c->stream),
+               "cub::DeviceScan::ExclusiveSum(child counts of %u nodes)", count);
+        tb = W.temp_bytes;
+        kp_side_it si(thrust::counting_iterator<uint32_t>(0), kp_cell_side{keys, node_of, dec, cells});
+        ESS_CU(err, cub::DeviceScan::ExclusiveSum(W.temp, tb, si, W.S, cells + 1, c->stream),
+               "cub::DeviceScan::ExclusiveSum(sides of %u cells)", cells);
+        kp_emit_kernel<<<kd_blocks(count, KP_THREADS), KP_THREADS, 0, c->stream>>>(L, nodes, dec, child, W.S,
+                                                                                 (ess_node *)K->d_out, next, ds->next);
+        ESS_CU_LAUNCH(err, "cuda kd parallel emit kernel");
+        kp_scatter_kernel<<<kd_blocks(cells, KP_THREADS), KP_THREADS, 0, c->stream>>>(
+            cells, keys, boxes, node_of, nodes, dec, child, W.S, K->keys[cc ^ 1], K->boxes[cc ^ 1], W.node_of[cn ^ 1]);
+        ESS_CU_LAUNCH(err, "cuda kd parallel scatter kernel");
+        ESS_CU(err, ess_cuda_copy(c, hs->next, ds->next, sizeof hs->next, cudaMemcpyDeviceToHost),
+               "cuda kd parallel level %d (%u nodes, %u cells)", level, count, cells);
+        base += count;
+        if (hs->next[0] > 2 * count || hs->next[1] > cells || (hs->next[0] == 0) != (hs->next[1] == 0))
+            return ess_fail(err, ESS_E_INTERNAL, "cuda kd parallel: level %d of %u nodes and %u cells gave %u and %u",
+                            level, count, cells, hs->next[0], hs->next[1]);
+        count = hs->next[0];
+        cells = hs->next[1];
+        nb ^= 1;
+        cc ^= 1;
+        cn ^= 1;
+    }
+    ESS_CU(err, cudaEventRecord(K->ev[1], c->stream), "cudaEventRecord(cuda kd split)");
+    ESS_CU(err, cudaEventSynchronize(K->ev[1]), "cuda kd parallel split");
+    K->slots_dirty = 0;
+    /* the partition overwrote the sorted cells */
+    K->n = 0;
+    float f = 0.0f;
+    ESS_CU(err, cudaEventElapsedTime(&f, K->ev[0], K->ev[1]), "cudaEventElapsedTime(cuda kd split)");
+    ess_phases_add(ph, "split", (double)f);
+
+    double t0 = ess_cuda_now_ms();
+    ess_node *host = (ess_node *)malloc(sizeof(ess_node) * (size_t)base);
+    if (!host) return ess_fail(err, ESS_E_NOMEM, "cuda kd: out of host memory for %u nodes", base);
+    cudaError_t e = ess_cuda_copy(c, host, K->d_out, sizeof(ess_node) * (size_t)base, cudaMemcpyDeviceToHost);
+    if (e != cudaSuccess) {
+        free(host);
+        return ess_cuda_fail(err, e, "cudaMemcpyAsync(%u k-d nodes to the host)", base);
+    }
+    ess_phases_add(ph, "download", ess_cuda_now_ms() - t0);
+    tree->nodes = host;
+    tree->count = base;
+    return ESS_OK;
+}

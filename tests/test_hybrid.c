@@ -87,12 +87,12 @@ static void build(const ess_backend_v1 *be, void *ctx, const ess_build_params *b
     assert_int_equal(st, ESS_OK);
     assert_int_equal(acc->kind, bp->kind);
     if (bp->kind == ESS_STRUCT_HYBRID) {
-        /* the k-d phases, then the cells */
+        /* the k-d phases, then the grid */
         assert_int_equal(ph.count, 4);
         assert_string_equal(ph.p[0].name, "classify");
         assert_string_equal(ph.p[1].name, "svt");
         assert_string_equal(ph.p[2].name, "split");
-        assert_string_equal(ph.p[3].name, "cells");
+        assert_string_equal(ph.p[3].name, "grid");
     }
 }
 
@@ -549,7 +549,7 @@ static double json_in(const char *json, const char *obj, const char *key)
 }
 
 /* `run --structure hybrid` end to end: the stats carry both parts and the
- * cells phase, and --dump-tree writes the tree. */
+ * grid phase, and --dump-tree writes the tree. */
 static void test_run_stats(void **state)
 {
     (void)state;
@@ -582,7 +582,7 @@ static void test_run_stats(void **state)
     assert_true(json_in(js, "grid", "cells") == 5.0 * 5.0 * 6.0);
     const double on = json_in(js, "grid", "occupied_cells");
     assert_true(on > 0.0 && on < 150.0);
-    assert_true(json_in(js, "phases_ms", "cells") >= 0.0);
+    assert_true(json_in(js, "phases_ms", "grid") >= 0.0);
     assert_true(json_in(js, "phases_ms", "split") >= 0.0);
     free(js);
     char *csv = slurp(dump);

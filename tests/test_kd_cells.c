@@ -751,9 +751,9 @@ static void test_hybrid(void **state)
             assert_int_equal(h.kind, ESS_STRUCT_HYBRID);
             assert_int_equal(ph.count, 4);
             assert_string_equal(ph.p[0].name, "classify");
-            assert_string_equal(ph.p[1].name, "kd_cells");
+            assert_string_equal(ph.p[1].name, "cells");
             assert_string_equal(ph.p[2].name, "split");
-            assert_string_equal(ph.p[3].name, "cells");
+            assert_string_equal(ph.p[3].name, "grid");
             /* the grid as the sweep's hybrid has it */
             assert_int_equal(h.grid.count, sweep.grid.count);
             assert_int_equal(h.grid.visible_count, sweep.grid.visible_count);

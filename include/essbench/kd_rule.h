@@ -127,13 +127,15 @@ ESS_HD ess_kd_raster ess_kd_raster_of(int32_t lo, int32_t hi)
     return r;
 }
 
-/* The bin (0..N-1) of the cell with index c along the axis. */
+/* The bin (0..N-1) of the cell with index c along the axis. 32-bit
+ * arithmetic suffices (n <= ESS_MAX_AXIS / 8 cells, N <= 255: products below 2^22) and
+ * is what the GPU divides fast; it runs per cell, axis and level. */
 ESS_HD int ess_kd_bin(ess_kd_raster r, int32_t c, int bins)
 {
-    int64_t col = (int64_t)c - r.k0 + 1;
+    int32_t col = c - r.k0 + 1;
     if (col < 0) col = 0;
     if (col > r.n) col = r.n;
-    int64_t b = ((col + 1) * bins + r.n) / (r.n + 1) - 1; /* ceil((col+1) N / (n+1)) - 1 */
+    const int32_t b = ((col + 1) * bins + r.n) / (r.n + 1) - 1; /* ceil((col+1) N / (n+1)) - 1 */
     return b < bins - 1 ? (int)b : bins - 1;
 }
 
@@ -141,8 +143,8 @@ ESS_HD int ess_kd_bin(ess_kd_raster r, int32_t c, int bins)
  * boundary is not strictly inside the box. */
 ESS_HD int32_t ess_kd_candidate(ess_kd_raster r, int i, int bins)
 {
-    const int64_t col = (int64_t)i * (r.n + 1) / bins;
-    return col >= 1 && col <= r.n ? (int32_t)(r.k0 - 1 + col) : -1;
+    const int32_t col = (int32_t)i * (r.n + 1) / bins;
+    return col >= 1 && col <= r.n ? r.k0 - 1 + col : -1;
 }
 
 /* What a node needs before its reduction: its rasters, and the middle cut

@@ -110,7 +110,7 @@ static ess_status derive_cells(const omp_svt *s, void *arg, ess_error *err)
         }
     }
     g->visible_count = visible;
-    ess_phases_add(j->ph, "cells", omp_now_ms() - t0);
+    ess_phases_add(j->ph, "grid", omp_now_ms() - t0);
     return ESS_OK;
 }
 

@@ -569,8 +569,7 @@ static ess_status raster_build(omp_ctx *c, const ess_build_params *p, int builde
     omp_kd_cells cells;
     st = omp_kd_cells_build(&s, c->threads, &cells, err);
     double t2 = omp_now_ms();
-    /* the hybrid's grid phase is "cells" too: there the macro cells are "kd_cells" */
-    ess_phases_add(ph, visit ? "kd_cells" : "cells", t2 - t1);
+    ess_phases_add(ph, "cells", t2 - t1);
     if (st) {
         omp_svt_free(&s);
         return st;

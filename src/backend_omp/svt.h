@@ -84,8 +84,8 @@ typedef ess_status (*omp_svt_visitor)(const omp_svt *s, void *arg, ess_error *er
 /* omp_kd_build, then visit(s, arg) before the SVTs are freed. The sweep
  * builder leaves the tables (omp_svt_tables) built, the raster builders
  * (binned, parallel) only the classification: a visitor must cope with
- * s->table == NULL. With a visitor the raster builders' macro-cell phase is
- * "kd_cells" (the visitor's own may be "cells"). */
+ * s->table == NULL. The raster builders' macro-cell phase is "cells" (the
+ * hybrid's grid phase is "grid"). */
 ess_status omp_kd_build_visit(omp_ctx *c, const ess_build_params *p, ess_hierarchy *tree, ess_phases *ph,
                               omp_svt_visitor visit, void *arg, ess_error *err);
 

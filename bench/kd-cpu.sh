@@ -57,23 +57,28 @@ name_of() { case $1 in nbody*) echo "N-body ${1#nbody}^3" ;; menger729) echo "Me
 cpu=$(sed -n 's/^model name[^:]*: //p' /proc/cpuinfo | head -1)
 scenes="nbody256 nbody512 nbody1024 menger729"
 variants="kd-shallow kd-mls32 kd-mls128"
-table="| data set | structure | build ms | classify / svt / split ms | nodes | height | paper build ms (8 cores) | paper nodes | paper height | build vs paper |
-|---|---|---|---|---|---|---|---|---|---|"
+builders=${BUILDERS:-sweep binned parallel}
+table="| data set | structure | builder | build ms | classify / svt or cells / split ms | nodes | height | paper build ms (8 cores) | paper nodes | paper height | build vs paper |
+|---|---|---|---|---|---|---|---|---|---|---|"
 for scene in $scenes; do
     vol=$(volume_of "$scene")
     tf=$(tf_of "$scene")
     for s in $variants; do
-        js="$OUT/$scene-$s.json"
-        "$ESS" run --backend omp --threads "$threads" --volume "$vol" --tf "$tf" --structure "$s" \
-            --frames 1 --size 64x64 --stats "$js" >/dev/null
-        read -r pb pn ph <<<"$(paper "$scene" "$s")"
-        row=$(awk -v name="$(name_of "$scene")" -v s="$s" -v ms="$($field "$js" total_ms)" \
-            -v c="$($field "$js" classify)" -v v="$($field "$js" svt)" -v p="$($field "$js" split)" \
-            -v n="$($field "$js" nodes)" -v h="$($field "$js" height)" -v pb="$pb" -v pn="$pn" -v ph="$ph" \
-            'BEGIN { printf "| %s | %s | %.1f | %.1f / %.1f / %.1f | %d | %d | %.0f | %d | %d | %.2fx |", name, s, ms, c, v, p, n, h, pb * 1000, pn, ph, pb * 1000 / ms }')
-        echo "$row"
-        table="$table
+        for b in $builders; do
+            js="$OUT/$scene-$s-$b.json"
+            "$ESS" run --backend omp --threads "$threads" --builder "$b" --volume "$vol" --tf "$tf" --structure "$s" \
+                --frames 1 --size 64x64 --stats "$js" >/dev/null
+            read -r pb pn ph <<<"$(paper "$scene" "$s")"
+            # the sweep's middle phase is svt (the tables), the raster builders' cells
+            mid=$($field "$js" svt 2>/dev/null || $field "$js" cells)
+            row=$(awk -v name="$(name_of "$scene")" -v s="$s" -v b="$b" -v ms="$($field "$js" total_ms)" \
+                -v c="$($field "$js" classify)" -v v="$mid" -v p="$($field "$js" split)" \
+                -v n="$($field "$js" nodes)" -v h="$($field "$js" height)" -v pb="$pb" -v pn="$pn" -v ph="$ph" \
+                'BEGIN { printf "| %s | %s | %s | %.1f | %.1f / %.1f / %.1f | %d | %d | %.0f | %d | %d | %.2fx |", name, s, b, ms, c, v, p, n, h, pb * 1000, pn, ph, pb * 1000 / ms }')
+            echo "$row"
+            table="$table
 $row"
+        done
     done
 done
 
@@ -111,11 +116,12 @@ fi
     echo
     echo "### k-d tree CPU build, $(date -u +%Y-%m-%d), $cpu, $threads threads"
     echo
-    echo "Command: \`bench/kd-cpu.sh\` (per cell: \`essbench run --backend omp --threads $threads --structure S"
+    echo "Command: \`bench/kd-cpu.sh\` (BUILDERS=\"$builders\"; per row: \`essbench run --backend omp --threads $threads --builder B --structure S"
     echo "--frames 1 --size 64x64 --stats F\` on \`essbench gen nbody --size N --seed 1\` with tf/nbody.tf and"
     echo "\`essbench gen menger --size 729 --level 6\` with tf/menger.tf). Build ms = the build's total_ms: classify"
-    echo "(the occupancy of the 27-neighbourhood rule, per 32^3 brick), svt (the bricks' summed volume tables) and"
-    echo "split (the top-down sweep). Paper: 8-core Xeon Gold 5122, its own N-body data and per-voxel occupancy"
+    echo "(the occupancy of the 27-neighbourhood rule, per 32^3 brick), svt (the bricks' summed volume tables, sweep"
+    echo "builder) or cells (the 8^3 macro cells' tight boxes, binned and parallel builders, 4 bins) and split (the"
+    echo "top-down recursion, or the levels of the parallel builder). Paper: 8-core Xeon Gold 5122, its own N-body data and per-voxel occupancy"
     echo "(no halo), so node counts are comparable in kind only."
     echo
     echo "$table"

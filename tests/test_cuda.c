@@ -591,7 +591,8 @@ static void test_build_only(void **state)
     ess_frame_result fr;
     assert_int_equal(gpu->use_accel(bo, NULL, NULL, &err), ESS_OK);
     assert_int_not_equal(gpu->render(bo, &cam, &rp, NULL, &fr, &err), ESS_OK);
-    /* an unimplemented structure is refused, not crashed on */
+    /* a k-d tree with parameters the CUDA builders refuse (bins 0) is an
+     * error, not a crash */
     ess_build_params kd = {.kind = ESS_STRUCT_KD, .cell = 8};
     ess_accel gk;
     assert_int_not_equal(gpu->build(full, &kd, &gk, NULL, &err), ESS_OK);

@@ -55,6 +55,66 @@ static inline ess_status ess_hierarchy_check(const ess_hierarchy *h, const int32
     return st;
 }
 
+/* A node as a top-down builder makes it, before numbering: its box and the
+ * pool id of the first of its two adjacent children (0: a leaf; the root
+ * is id 0). */
+typedef struct ess_build_node {
+    int32_t lo[3], hi[3];
+    uint32_t child;
+} ess_build_node;
+
+/* Node id of a builder's pool. */
+typedef const ess_build_node *(*ess_build_node_at)(const void *pool, uint32_t id);
+
+/* The numbering every builder outputs: breadth first, root 0, nodes in
+ * index order, each split node's two children appended adjacently, so that
+ * the same tree is the same array whichever builder or backend made it.
+ * count: the nodes of the pool, all of them reachable from the root
+ * (ESS_E_INTERNAL otherwise, `who` naming the builder). */
+static inline ess_status ess_hierarchy_layout(const void *pool, ess_build_node_at at, uint32_t count, const char *who,
+                                              ess_hierarchy *tree, ess_error *err)
+{
+    ess_node *out = (ess_node *)malloc(sizeof(ess_node) * (size_t)(count ? count : 1));
+    uint32_t *id = (uint32_t *)malloc(sizeof(uint32_t) * (size_t)(count ? count : 1));
+    if (!out || !id) {
+        free(out);
+        free(id);
+        return ess_fail(err, ESS_E_NOMEM, "%s: out of memory for %u nodes", who, count);
+    }
+    id[0] = 0;
+    out[0].parent = UINT32_MAX;
+    uint32_t next = count ? 1 : 0;
+    int more = 0; /* children beyond count: the pool holds more than it said */
+    for (uint32_t i = 0; i < next && !more; i++) {
+        const ess_build_node *t = at(pool, id[i]);
+        for (int a = 0; a < 3; a++) {
+            out[i].lo[a] = t->lo[a];
+            out[i].hi[a] = t->hi[a];
+        }
+        out[i].first_child = 0;
+        if (!t->child) continue;
+        if (next + 2 > count) {
+            more = 1;
+            break;
+        }
+        out[i].first_child = next;
+        for (uint32_t k = 0; k < 2; k++) {
+            id[next + k] = t->child + k;
+            out[next + k].parent = i;
+        }
+        next += 2;
+    }
+    free(id);
+    if (more || next != count) {
+        free(out);
+        return ess_fail(err, ESS_E_INTERNAL, "%s: %u nodes built, %s%u reachable", who, count, more ? "more than " : "",
+                        next);
+    }
+    tree->nodes = out;
+    tree->count = count;
+    return ESS_OK;
+}
+
 static inline void ess_hierarchy_free(ess_hierarchy *h)
 {
     free(h->nodes);

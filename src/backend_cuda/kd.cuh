@@ -12,8 +12,8 @@
 
 #include "backend.cuh"
 #include "essbench/kd_rule.h"
+#include "essbench/morton.h"
 
-#define KD_AXIS_BITS 21
 #define KD_FULL 0xffffffffu
 
 #define KD_HD __host__ __device__ __forceinline__
@@ -23,39 +23,14 @@
 #define KD_LDG(p) (*(p))
 #endif
 
-KD_HD uint64_t kd_spread3(uint64_t x)
-{
-    x &= 0x1fffffull;
-    x = (x | x << 32) & 0x1f00000000ffffull;
-    x = (x | x << 16) & 0x1f0000ff0000ffull;
-    x = (x | x << 8) & 0x100f00f00f00f00full;
-    x = (x | x << 4) & 0x10c30c30c30c30c3ull;
-    x = (x | x << 2) & 0x1249249249249249ull;
-    return x;
-}
-
-KD_HD int32_t kd_compact3(uint64_t x)
-{
-    x &= 0x1249249249249249ull;
-    x = (x ^ (x >> 2)) & 0x10c30c30c30c30c3ull;
-    x = (x ^ (x >> 4)) & 0x100f00f00f00f00full;
-    x = (x ^ (x >> 8)) & 0x1f0000ff0000ffull;
-    x = (x ^ (x >> 16)) & 0x1f00000000ffffull;
-    x = (x ^ (x >> 32)) & 0x1fffffull;
-    return (int32_t)x;
-}
-
-KD_HD uint64_t kd_morton(int32_t x, int32_t y, int32_t z)
-{
-    return kd_spread3((uint64_t)x) | kd_spread3((uint64_t)y) << 1 | kd_spread3((uint64_t)z) << 2;
-}
+KD_HD uint64_t kd_morton(int32_t x, int32_t y, int32_t z) { return ess_morton3((uint32_t)x, (uint32_t)y, (uint32_t)z); }
 
 /* The cell index along axis a of a key. */
-KD_HD int32_t kd_cell_axis(uint64_t key, int a) { return kd_compact3(key >> a); }
+KD_HD int32_t kd_cell_axis(uint64_t key, int a) { return (int32_t)ess_morton_compact(key >> a); }
 
 KD_HD void kd_cell_of(uint64_t key, int32_t c[3])
 {
-    for (int a = 0; a < 3; a++) c[a] = kd_compact3(key >> a);
+    for (int a = 0; a < 3; a++) c[a] = (int32_t)ess_morton_compact(key >> a);
 }
 
 /* Packs the cell-local box [l, h] (inclusive, 0..7 per axis). */

@@ -15,7 +15,7 @@
  * the baseline the parallel builder is measured against), and its
  * reduction is written independently of the parallel builder's, so that
  * the tests' "binned == parallel" compares two implementations of the rule.
- * The nodes are numbered breadth first at the end (kd.c's layout()).
+ * The nodes are numbered breadth first at the end (ess_hierarchy_layout).
  * Phases: split (host time of the recursion), download (the codes' copy). */
 #include <stdlib.h>
 #include <string.h>
@@ -56,10 +56,8 @@ __global__ void __launch_bounds__(KB_THREADS)
 
 /* ---- the recursion ------------------------------------------------------------- */
 
-typedef struct kb_tnode {
-    int32_t lo[3], hi[3];
-    uint32_t child;            /* first of two adjacent children, 0: leaf */
-} kb_tnode;
+/* child: the first of two adjacent children, 0: leaf */
+typedef ess_build_node kb_tnode;
 
 typedef struct kb_job {
     ess_cuda_ctx *c;
@@ -140,47 +138,8 @@ static ess_status kb_node(kb_job *J, uint32_t id, kb_region r, int depth, ess_er
     return ESS_OK;
 }
 
-/* Breadth-first numbering (kd.c's layout()): root 0, nodes in index order,
- * each split node's children appended adjacently. */
-static ess_status kb_layout(const kb_job *J, ess_hierarchy *tree, ess_error *err)
-{
-    ess_node *out = (ess_node *)malloc(sizeof(ess_node) * (size_t)J->count);
-    uint32_t *tid = (uint32_t *)malloc(sizeof(uint32_t) * (size_t)J->count);
-    if (!out || !tid) {
-        free(out);
-        free(tid);
-        return ess_fail(err, ESS_E_NOMEM, "cuda kd binned: out of host memory for %u nodes", J->count);
-    }
-    tid[0] = 0;
-    out[0].parent = UINT32_MAX;
-    uint32_t next = 1;
-    for (uint32_t i = 0; i < next; i++) {
-        const kb_tnode *t = &J->nodes[tid[i]];
-        memcpy(out[i].lo, t->lo, sizeof t->lo);
-        memcpy(out[i].hi, t->hi, sizeof t->hi);
-        out[i].first_child = 0;
-        if (!t->child) continue;
-        if (next + 2 > J->count) {
-            free(out);
-            free(tid);
-            return ess_fail(err, ESS_E_INTERNAL, "cuda kd binned: node count mismatch in the layout");
-        }
-        out[i].first_child = next;
-        for (uint32_t k = 0; k < 2; k++) {
-            tid[next + k] = t->child + k;
-            out[next + k].parent = i;
-        }
-        next += 2;
-    }
-    free(tid);
-    if (next != J->count) {
-        free(out);
-        return ess_fail(err, ESS_E_INTERNAL, "cuda kd binned: %u nodes made, %u reachable", J->count, next);
-    }
-    tree->nodes = out;
-    tree->count = next;
-    return ESS_OK;
-}
+/* The job's nodes as ess_hierarchy_layout reads them. */
+static const ess_build_node *kb_node_at(const void *job, uint32_t id) { return &((const kb_job *)job)->nodes[id]; }
 
 ess_status ess_cuda_kd_binned(ess_cuda_ctx *c, const ess_build_params *p, ess_hierarchy *tree, ess_phases *ph,
                               ess_error *err)
@@ -229,7 +188,7 @@ ess_status ess_cuda_kd_binned(ess_cuda_ctx *c, const ess_build_params *p, ess_hi
         }
         st = kb_node(J, 0, root, 1, err);
     }
-    if (!st) st = kb_layout(J, tree, err);
+    if (!st) st = ess_hierarchy_layout(J, kb_node_at, J->count, "cuda kd binned", tree, err);
     ess_phases_add(ph, "split", ess_cuda_now_ms() - t1);
     free(J->nodes);
     free(J);

@@ -212,9 +212,9 @@ ess_status ess_cuda_kd_cells(ess_cuda_ctx *c, ess_phases *ph, ess_error *err)
     int32_t maxn = 1;
     for (int a = 0; a < 3; a++) {
         K->ncell[a] = (int32_t)(((int64_t)c->dims[a] + ESS_KD_CELL - 1) >> ESS_KD_CELL_LOG);
-        if (K->ncell[a] > (1 << KD_AXIS_BITS))
+        if (K->ncell[a] > (1 << ESS_MORTON_AXIS_BITS))
             return ess_fail(err, ESS_E_USAGE, "cuda kd: %d macro cells along axis %d, more than the %d a Morton code holds",
-                            K->ncell[a], a, 1 << KD_AXIS_BITS);
+                            K->ncell[a], a, 1 << ESS_MORTON_AXIS_BITS);
         maxn = K->ncell[a] > maxn ? K->ncell[a] : maxn;
     }
     const uint64_t ncells = (uint64_t)K->ncell[0] * (uint64_t)K->ncell[1] * (uint64_t)K->ncell[2];

@@ -33,7 +33,7 @@
  * then one 8-byte readback (the next level's nodes and cells) sizes the
  * next launches. Levels are appended in order and a level's children in
  * parent order, which is exactly the breadth-first numbering of
- * src/backend_omp/kd.c's layout(): the output array needs no reordering.
+ * ess_hierarchy_layout (hierarchy.h): the output array needs no reordering.
  *
  * A node with segment [b, e): its kept cells before b are lo(S[b]) +
  * hi(S[b]) (every earlier kept cell belongs to an earlier node), so its

@@ -37,9 +37,9 @@
 #include <thrust/iterator/transform_iterator.h>
 
 #include "backend.cuh"
+#include "essbench/morton.h"
 
 #define LEAF_BIT 0x80000000u
-#define AXIS_BITS 21
 #define LB_THREADS 256
 
 /* The per-item steps are host-and-device functions (one call per node or
@@ -63,30 +63,6 @@ LB_HD int clz64(uint64_t v)
 #endif
 }
 
-/* ---- Morton codes (the constants of the OpenMP builder) ---------------------- */
-
-LB_HD uint64_t spread3(uint64_t x)
-{
-    x &= 0x1fffffull;
-    x = (x | x << 32) & 0x1f00000000ffffull;
-    x = (x | x << 16) & 0x1f0000ff0000ffull;
-    x = (x | x << 8) & 0x100f00f00f00f00full;
-    x = (x | x << 4) & 0x10c30c30c30c30c3ull;
-    x = (x | x << 2) & 0x1249249249249249ull;
-    return x;
-}
-
-LB_HD uint32_t compact3(uint64_t x)
-{
-    x &= 0x1249249249249249ull;
-    x = (x ^ (x >> 2)) & 0x10c30c30c30c30c3ull;
-    x = (x ^ (x >> 4)) & 0x100f00f00f00f00full;
-    x = (x ^ (x >> 8)) & 0x1f0000ff0000ffull;
-    x = (x ^ (x >> 16)) & 0x1f00000000ffffull;
-    x = (x ^ (x >> 32)) & 0x1fffffull;
-    return (uint32_t)x;
-}
-
 /* ---- the build's device state ------------------------------------------------- */
 
 struct lbvh_inner {
@@ -103,7 +79,7 @@ struct lbvh_geom {
 
 LB_HD void leaf_box(const lbvh_geom &g, uint64_t code, int32_t lo[3], int32_t hi[3])
 {
-    const uint32_t b[3] = {compact3(code), compact3(code >> 1), compact3(code >> 2)};
+    const uint32_t b[3] = {ess_morton_compact(code), ess_morton_compact(code >> 1), ess_morton_compact(code >> 2)};
     for (int a = 0; a < 3; a++) {
         lo[a] = (int32_t)b[a] * g.B;
         long long h = (long long)lo[a] + g.B;
@@ -119,7 +95,7 @@ struct flag_to_count {
 LB_HD uint64_t brick_morton(uint64_t b, uint64_t nbx, uint64_t nby)
 {
     const uint64_t x = b % nbx, y = (b / nbx) % nby, z = b / (nbx * nby);
-    return spread3(x) | spread3(y) << 1 | spread3(z) << 2;
+    return ess_morton3((uint32_t)x, (uint32_t)y, (uint32_t)z);
 }
 
 __global__ void morton_kernel(uint64_t *keys, long long n, uint64_t nbx, uint64_t nby)
@@ -382,13 +358,13 @@ ess_status ess_cuda_lbvh_build(ess_cuda_ctx *c, const ess_build_params *p, ess_h
     int64_t nb[3];
     for (int a = 0; a < 3; a++) {
         nb[a] = ((int64_t)c->dims[a] + B - 1) / B;
-        if (nb[a] > (1 << AXIS_BITS))
+        if (nb[a] > (1 << ESS_MORTON_AXIS_BITS))
             return ess_fail(err, ESS_E_USAGE,
                             "cuda lbvh: %lld bricks along axis %d, more than the %d a Morton code holds; use a larger --brick",
-                            (long long)nb[a], a, 1 << AXIS_BITS);
+                            (long long)nb[a], a, 1 << ESS_MORTON_AXIS_BITS);
     }
     const uint64_t bricks = (uint64_t)nb[0] * (uint64_t)nb[1] * (uint64_t)nb[2];
-    const int key_bits = nb[0] <= 1024 && nb[1] <= 1024 && nb[2] <= 1024 ? 30 : 3 * AXIS_BITS;
+    const int key_bits = nb[0] <= 1024 && nb[1] <= 1024 && nb[2] <= 1024 ? 30 : 3 * ESS_MORTON_AXIS_BITS;
     const lbvh_geom geom = {(int)B, {c->dims[0], c->dims[1], c->dims[2]}};
 
     /* The tree in use is about to be replaced: render refuses until the

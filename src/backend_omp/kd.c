@@ -36,10 +36,8 @@
 
 /* ---- the node pool: stable addresses while tasks allocate ---------------- */
 
-typedef struct kd_tnode {
-    int32_t lo[3], hi[3];
-    uint32_t child;   /* first of two adjacent children in the pool, 0 = leaf */
-} kd_tnode;
+/* child: the first of two adjacent children in the pool, 0 = leaf */
+typedef ess_build_node kd_tnode;
 
 #define POOL_SHIFT 15
 #define POOL_CHUNK (1u << POOL_SHIFT)
@@ -508,44 +506,8 @@ static void build_node(kd_job *J, uint32_t id, int depth)
     }
 }
 
-/* Breadth-first numbering: children adjacent and after their parent, and
- * the order a function of the tree alone. */
-static ess_status layout(kd_pool *pool, uint32_t count, ess_hierarchy *tree, ess_error *err)
-{
-    ess_node *out = malloc((size_t)count * sizeof *out);
-    uint32_t *tid = malloc((size_t)count * sizeof *tid);
-    if (!out || !tid) {
-        free(out);
-        free(tid);
-        return ess_fail(err, ESS_E_NOMEM, "omp kd: out of memory for %u nodes", count);
-    }
-    tid[0] = 0;
-    uint32_t next = 1;
-    for (uint32_t i = 0; i < next; i++) {
-        const kd_tnode *t = pool_at(pool, tid[i]);
-        memcpy(out[i].lo, t->lo, sizeof t->lo);
-        memcpy(out[i].hi, t->hi, sizeof t->hi);
-        if (i == 0) out[i].parent = UINT32_MAX;
-        out[i].first_child = 0;
-        if (t->child) {
-            if (next + 2 > count) {
-                free(out);
-                free(tid);
-                return ess_fail(err, ESS_E_INTERNAL, "omp kd: node count mismatch in layout");
-            }
-            out[i].first_child = next;
-            for (uint32_t k = 0; k < 2; k++) {
-                tid[next + k] = t->child + k;
-                out[next + k].parent = i;
-            }
-            next += 2;
-        }
-    }
-    free(tid);
-    tree->nodes = out;
-    tree->count = next;
-    return ESS_OK;
-}
+/* The pool as ess_hierarchy_layout reads it. */
+static const ess_build_node *pool_node(const void *pool, uint32_t id) { return pool_at((kd_pool *)pool, id); }
 
 ess_status omp_kd_build(omp_ctx *c, const ess_build_params *p, ess_hierarchy *tree, ess_phases *ph,
                         ess_error *err)
@@ -650,9 +612,7 @@ ess_status omp_kd_build_visit(omp_ctx *c, const ess_build_params *p, ess_hierarc
     } else {
         /* ids 0 and 2.. are nodes, id 1 is the unused pad */
         uint32_t used = atomic_load(&pool->next) - 1u;
-        st = layout(pool, used, tree, err);
-        if (!st && tree->count != used)
-            st = ess_fail(err, ESS_E_INTERNAL, "omp kd: %u nodes allocated, %u reachable", used, tree->count);
+        st = ess_hierarchy_layout(pool, pool_node, used, "omp kd", tree, err);
     }
     pool_free(pool);
     free(pool);

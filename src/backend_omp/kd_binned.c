@@ -12,16 +12,14 @@
  * rule then picks the plane, or the leaf.
  *
  * The pool is numbered in visiting order; the output is renumbered breadth
- * first as kd.c's layout() does, so equal trees are equal arrays. */
+ * first by ess_hierarchy_layout, so equal trees are equal arrays. */
 #include <stdlib.h>
 #include <string.h>
 
 #include "kd_cells.h"
 
-typedef struct bn_node {
-    int32_t lo[3], hi[3];
-    uint32_t child; /* first of two adjacent children in the pool, 0 = leaf */
-} bn_node;
+/* child: the first of two adjacent children in the pool, 0 = leaf */
+typedef ess_build_node bn_node;
 
 typedef struct bn_pool {
     bn_node *n;
@@ -53,47 +51,8 @@ static uint64_t search(const uint64_t *codes, uint64_t n, uint64_t key, int afte
     return l;
 }
 
-/* Breadth-first numbering of the pool (kd.c's layout()). */
-static ess_status layout(const bn_pool *pool, ess_hierarchy *tree, ess_error *err)
-{
-    const uint32_t count = pool->count;
-    ess_node *out = malloc(sizeof *out * (size_t)count);
-    uint32_t *tid = malloc(sizeof *tid * (size_t)count);
-    if (!out || !tid) {
-        free(out);
-        free(tid);
-        return ess_fail(err, ESS_E_NOMEM, "omp kd binned: out of memory for %u nodes", count);
-    }
-    tid[0] = 0;
-    uint32_t next = 1;
-    for (uint32_t i = 0; i < next; i++) {
-        const bn_node *t = &pool->n[tid[i]];
-        memcpy(out[i].lo, t->lo, sizeof t->lo);
-        memcpy(out[i].hi, t->hi, sizeof t->hi);
-        if (i == 0) out[i].parent = UINT32_MAX;
-        out[i].first_child = 0;
-        if (!t->child) continue;
-        if (next + 2 > count) {
-            free(out);
-            free(tid);
-            return ess_fail(err, ESS_E_INTERNAL, "omp kd binned: node count mismatch in layout");
-        }
-        out[i].first_child = next;
-        for (uint32_t k = 0; k < 2; k++) {
-            tid[next + k] = t->child + k;
-            out[next + k].parent = i;
-        }
-        next += 2;
-    }
-    free(tid);
-    if (next != count) {
-        free(out);
-        return ess_fail(err, ESS_E_INTERNAL, "omp kd binned: %u nodes built, %u reachable", count, next);
-    }
-    tree->nodes = out;
-    tree->count = count;
-    return ESS_OK;
-}
+/* The pool as ess_hierarchy_layout reads it. */
+static const ess_build_node *pool_node(const void *pool, uint32_t id) { return &((const bn_pool *)pool)->n[id]; }
 
 typedef struct bn_item {
     uint32_t id;
@@ -178,7 +137,7 @@ ess_status omp_kd_binned_build(const omp_kd_cells *k, const ess_build_params *p,
     }
     free(stack);
     free(slots);
-    if (!st) st = layout(&pool, tree, err);
+    if (!st) st = ess_hierarchy_layout(&pool, pool_node, pool.count, "omp kd binned", tree, err);
     free(pool.n);
     return st;
 }

@@ -5,37 +5,13 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "essbench/morton.h"
 #include "radix_sort.h"
 
 #define BRICK_CELLS (SVT_BRICK / ESS_KD_CELL) /* 4 cells per brick and axis */
 #define PAR_BRICKS 64                         /* below this many bricks one thread does a step */
 
-static inline uint64_t spread3(uint64_t x)
-{
-    x &= 0x1fffffull;
-    x = (x | x << 32) & 0x1f00000000ffffull;
-    x = (x | x << 16) & 0x1f0000ff0000ffull;
-    x = (x | x << 8) & 0x100f00f00f00f00full;
-    x = (x | x << 4) & 0x10c30c30c30c30c3ull;
-    x = (x | x << 2) & 0x1249249249249249ull;
-    return x;
-}
-
-static inline uint32_t compact3(uint64_t x)
-{
-    x &= 0x1249249249249249ull;
-    x = (x ^ (x >> 2)) & 0x10c30c30c30c30c3ull;
-    x = (x ^ (x >> 4)) & 0x100f00f00f00f00full;
-    x = (x ^ (x >> 8)) & 0x1f0000ff0000ffull;
-    x = (x ^ (x >> 16)) & 0x1f00000000ffffull;
-    x = (x ^ (x >> 32)) & 0x1fffffull;
-    return (uint32_t)x;
-}
-
-uint64_t omp_kd_morton(uint32_t x, uint32_t y, uint32_t z)
-{
-    return spread3(x) | spread3(y) << 1 | spread3(z) << 2;
-}
+uint64_t omp_kd_morton(uint32_t x, uint32_t y, uint32_t z) { return ess_morton3(x, y, z); }
 
 /* ---- one brick ----------------------------------------------------------------- */
 
@@ -51,10 +27,12 @@ static inline int local_morton(int i, int j, int k)
     return (i & 1) | (j & 1) << 1 | (k & 1) << 2 | (i & 2) << 2 | (j & 2) << 3 | (k & 2) << 4;
 }
 
-/* The non-empty cells of brick (bx, by, bz), in local Morton order, into
- * out (64 at most) when it is not NULL; returns their number. */
-static int brick_cells(const omp_svt *s, int32_t bx, int32_t by, int32_t bz, omp_kd_cell *out)
+/* The non-empty cells of the brick with Morton code code, in local Morton
+ * order, into out (64 at most) when it is not NULL; returns their number. */
+static int brick_cells(const omp_svt *s, uint64_t code, omp_kd_cell *out)
 {
+    const int32_t bx = (int32_t)ess_morton_compact(code), by = (int32_t)ess_morton_compact(code >> 1),
+                  bz = (int32_t)ess_morton_compact(code >> 2);
     const uint64_t b = ((uint64_t)bz * s->nb[1] + (uint64_t)by) * s->nb[0] + (uint64_t)bx;
     const int32_t slot = s->slot[b];
     if (slot == SVT_EMPTY) return 0;
@@ -173,8 +151,7 @@ ess_status omp_kd_cells_build(const omp_svt *s, int threads, omp_kd_cells *out, 
 #pragma omp parallel for schedule(dynamic, 16) num_threads(NB < PAR_BRICKS ? 1 : T)
     for (int64_t i = 0; i < NB; i++) {
         const uint64_t k = keys[i];
-        start[i] = (uint64_t)brick_cells(s, (int32_t)compact3(k), (int32_t)compact3(k >> 1), (int32_t)compact3(k >> 2),
-                                         NULL);
+        start[i] = (uint64_t)brick_cells(s, k, NULL);
     }
     uint64_t n = 0;
     for (uint64_t i = 0; i < nb; i++) {
@@ -195,7 +172,7 @@ ess_status omp_kd_cells_build(const omp_svt *s, int threads, omp_kd_cells *out, 
     for (int64_t i = 0; i < NB; i++) {
         const uint64_t k = keys[i];
         omp_kd_cell *c = out->cell + start[i];
-        const int m = brick_cells(s, (int32_t)compact3(k), (int32_t)compact3(k >> 1), (int32_t)compact3(k >> 2), c);
+        const int m = brick_cells(s, k, c);
         for (int j = 0; j < m; j++) out->code[start[i] + (uint64_t)j] = omp_kd_morton(c[j].c[0], c[j].c[1], c[j].c[2]);
     }
     free(keys);

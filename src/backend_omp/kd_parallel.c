@@ -10,7 +10,7 @@
  *              enough is itself reduced over all threads;
  *   place      a prefix sum over the split nodes gives their children's
  *              places (two each, adjacent, in the order of their parents:
- *              breadth-first order, as kd.c's layout() numbers a tree) and
+ *              breadth-first order, as ess_hierarchy_layout numbers a tree) and
  *              their children's segments in the next cell buffer;
  *   partition  each split node's cells, stably, into the left child's
  *              segment (cells below the plane) and the right one's; cells

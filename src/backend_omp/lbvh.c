@@ -30,41 +30,12 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "essbench/morton.h"
 #include "omp_backend.h"
 #include "radix_sort.h"
 
 #define LEAF_BIT 0x80000000u
-#define AXIS_BITS 21
 #define PAR_MIN 16384 /* below this many items one thread does the step */
-
-/* ---- Morton codes ------------------------------------------------------------ */
-
-static inline uint64_t spread3(uint64_t x)
-{
-    x &= 0x1fffffull;
-    x = (x | x << 32) & 0x1f00000000ffffull;
-    x = (x | x << 16) & 0x1f0000ff0000ffull;
-    x = (x | x << 8) & 0x100f00f00f00f00full;
-    x = (x | x << 4) & 0x10c30c30c30c30c3ull;
-    x = (x | x << 2) & 0x1249249249249249ull;
-    return x;
-}
-
-static inline uint32_t compact3(uint64_t x)
-{
-    x &= 0x1249249249249249ull;
-    x = (x ^ (x >> 2)) & 0x10c30c30c30c30c3ull;
-    x = (x ^ (x >> 4)) & 0x100f00f00f00f00full;
-    x = (x ^ (x >> 8)) & 0x1f0000ff0000ffull;
-    x = (x ^ (x >> 16)) & 0x1f00000000ffffull;
-    x = (x ^ (x >> 32)) & 0x1fffffull;
-    return (uint32_t)x;
-}
-
-static inline uint64_t morton3(uint32_t x, uint32_t y, uint32_t z)
-{
-    return spread3(x) | spread3(y) << 1 | spread3(z) << 2;
-}
 
 static inline int clz64(uint64_t v)
 {
@@ -105,7 +76,7 @@ static inline int threads_for(const lbvh_job *j, int64_t items)
 static inline void leaf_box(const lbvh_job *j, int64_t i, int32_t lo[3], int32_t hi[3])
 {
     const uint64_t c = j->codes[i];
-    const uint32_t b[3] = {compact3(c), compact3(c >> 1), compact3(c >> 2)};
+    const uint32_t b[3] = {ess_morton_compact(c), ess_morton_compact(c >> 1), ess_morton_compact(c >> 2)};
     for (int a = 0; a < 3; a++) {
         lo[a] = (int32_t)b[a] * j->brick;
         int64_t h = (int64_t)lo[a] + j->brick;
@@ -265,12 +236,12 @@ ess_status omp_lbvh_build(omp_ctx *c, const ess_build_params *p, ess_hierarchy *
     int64_t nb[3];
     for (int a = 0; a < 3; a++) {
         nb[a] = ((int64_t)c->dims[a] + B - 1) / B;
-        if (nb[a] > (1 << AXIS_BITS))
+        if (nb[a] > (1 << ESS_MORTON_AXIS_BITS))
             return ess_fail(err, ESS_E_USAGE, "omp lbvh: %lld bricks along axis %d, more than the %d a Morton code holds; use a larger --brick",
-                            (long long)nb[a], a, 1 << AXIS_BITS);
+                            (long long)nb[a], a, 1 << ESS_MORTON_AXIS_BITS);
     }
     const uint64_t bricks = (uint64_t)nb[0] * (uint64_t)nb[1] * (uint64_t)nb[2];
-    const unsigned key_bits = nb[0] <= 1024 && nb[1] <= 1024 && nb[2] <= 1024 ? 30u : 3u * AXIS_BITS;
+    const unsigned key_bits = nb[0] <= 1024 && nb[1] <= 1024 && nb[2] <= 1024 ? 30u : 3u * ESS_MORTON_AXIS_BITS;
 
     /* classify */
     double t0 = omp_now_ms();
@@ -347,7 +318,7 @@ ess_status omp_lbvh_build(omp_ctx *c, const ess_build_params *p, ess_hierarchy *
         uint64_t b = keys[i];
         uint64_t x = b % (uint64_t)nb[0], y = (b / (uint64_t)nb[0]) % (uint64_t)nb[1],
                  z = b / ((uint64_t)nb[0] * (uint64_t)nb[1]);
-        keys[i] = morton3((uint32_t)x, (uint32_t)y, (uint32_t)z);
+        keys[i] = ess_morton3((uint32_t)x, (uint32_t)y, (uint32_t)z);
     }
     ess_phases_add(ph, "morton", omp_now_ms() - t0);
 

@@ -391,65 +391,65 @@ void ess_cuda_free_classify(ess_cuda_ctx *c)
     c->maskbits_cap = 0;
 }
 
-ess_status ess_cuda_classify_bricks(ess_cuda_ctx *c, uint32_t B, uint8_t *d_flags, ess_error *err)
+/* The arguments of a pass over the whole volume with neither a mask nor
+ * brick flags (the callers add theirs), the launch-grid limits checked and
+ * the counters zeroed. */
+static ess_status classify_prepare(ess_cuda_ctx *c, classify_args *a, ess_error *err)
 {
     if (!c->vol || !c->have_tf)
         return ess_fail(err, ESS_E_INTERNAL, "cuda classify: called before load_volume/set_tf");
+    a->dx = c->dims[0];
+    a->dy = c->dims[1];
+    a->dz = c->dims[2];
+    a->lut = c->lut;
+    a->prefix = c->d_prefix;
+    a->counters = c->d_counters;
+    a->words_per_row = (uint32_t)((a->dx + 31) / 32);
+    a->maskbits = NULL;
+    a->bflags = NULL;
+    a->bB = 1;
+    a->nbx = a->nby = 0;
+    if ((a->dy + CL_TY - 1) / CL_TY > 65535 || (a->dz + CL_ZR - 1) / CL_ZR > 65535)
+        return ess_fail(err, ESS_E_BACKEND, "cuda classify: volume too tall for the launch grid");
+    ESS_CU(err, cudaMemsetAsync(c->d_counters, 0, 2 * sizeof(unsigned long long), c->stream),
+           "cudaMemsetAsync(classify counters)");
+    return ESS_OK;
+}
+
+/* The pass for the volume's voxel type; FLAGS: the brick-vote variant. */
+template <bool FLAGS> static ess_status classify_launch(ess_cuda_ctx *c, const classify_args &a, ess_error *err)
+{
+    switch (c->dtype) {
+    case ESS_VOXEL_U8: return launch_classify<unsigned char, FLAGS>(c, a, err);
+    case ESS_VOXEL_U16: return launch_classify<unsigned short, FLAGS>(c, a, err);
+    case ESS_VOXEL_I16: return launch_classify<short, FLAGS>(c, a, err);
+    default: return launch_classify<float, FLAGS>(c, a, err);
+    }
+}
+
+ess_status ess_cuda_classify_bricks(ess_cuda_ctx *c, uint32_t B, uint8_t *d_flags, ess_error *err)
+{
     if (B < 1 || B > (1u << 30)) return ess_fail(err, ESS_E_INTERNAL, "cuda classify: brick size %u", B);
     classify_args a;
-    a.dx = c->dims[0];
-    a.dy = c->dims[1];
-    a.dz = c->dims[2];
-    a.lut = c->lut;
-    a.prefix = c->d_prefix;
-    a.counters = c->d_counters;
-    a.words_per_row = (uint32_t)((a.dx + 31) / 32);
-    a.maskbits = NULL;
+    ess_status st = classify_prepare(c, &a, err);
+    if (st) return st;
     a.bflags = d_flags;
     a.bB = (int)B;
     a.nbx = (int)(((int64_t)a.dx + B - 1) / B);
     a.nby = (int)(((int64_t)a.dy + B - 1) / B);
-    if ((a.dy + CL_TY - 1) / CL_TY > 65535 || (a.dz + CL_ZR - 1) / CL_ZR > 65535)
-        return ess_fail(err, ESS_E_BACKEND, "cuda classify: volume too tall for the launch grid");
-    ESS_CU(err, cudaMemsetAsync(c->d_counters, 0, 2 * sizeof(unsigned long long), c->stream),
-           "cudaMemsetAsync(classify counters)");
-    switch (c->dtype) {
-    case ESS_VOXEL_U8: return launch_classify<unsigned char, true>(c, a, err);
-    case ESS_VOXEL_U16: return launch_classify<unsigned short, true>(c, a, err);
-    case ESS_VOXEL_I16: return launch_classify<short, true>(c, a, err);
-    default: return launch_classify<float, true>(c, a, err);
-    }
+    return classify_launch<true>(c, a, err);
 }
 
 /* The pass with the bit mask only (the k-d builders' occupancy, kd_cells.cu):
  * the layout classify's mask download reads, left on the device. */
 ess_status ess_cuda_classify_maskbits(ess_cuda_ctx *c, uint32_t *d_bits, ess_error *err)
 {
-    if (!c->vol || !c->have_tf)
-        return ess_fail(err, ESS_E_INTERNAL, "cuda classify: called before load_volume/set_tf");
     if (!d_bits) return ess_fail(err, ESS_E_INTERNAL, "cuda classify: no bit mask given");
     classify_args a;
-    a.dx = c->dims[0];
-    a.dy = c->dims[1];
-    a.dz = c->dims[2];
-    a.lut = c->lut;
-    a.prefix = c->d_prefix;
-    a.counters = c->d_counters;
-    a.words_per_row = (uint32_t)((a.dx + 31) / 32);
+    ess_status st = classify_prepare(c, &a, err);
+    if (st) return st;
     a.maskbits = d_bits;
-    a.bflags = NULL;
-    a.bB = 1;
-    a.nbx = a.nby = 0;
-    if ((a.dy + CL_TY - 1) / CL_TY > 65535 || (a.dz + CL_ZR - 1) / CL_ZR > 65535)
-        return ess_fail(err, ESS_E_BACKEND, "cuda classify: volume too tall for the launch grid");
-    ESS_CU(err, cudaMemsetAsync(c->d_counters, 0, 2 * sizeof(unsigned long long), c->stream),
-           "cudaMemsetAsync(classify counters)");
-    switch (c->dtype) {
-    case ESS_VOXEL_U8: return launch_classify<unsigned char, false>(c, a, err);
-    case ESS_VOXEL_U16: return launch_classify<unsigned short, false>(c, a, err);
-    case ESS_VOXEL_I16: return launch_classify<short, false>(c, a, err);
-    default: return launch_classify<float, false>(c, a, err);
-    }
+    return classify_launch<false>(c, a, err);
 }
 
 ess_status ess_cuda_classify(void *ctx, uint8_t *mask, ess_classify_result *res, ess_phases *ph,
@@ -458,21 +458,9 @@ ess_status ess_cuda_classify(void *ctx, uint8_t *mask, ess_classify_result *res,
     ess_cuda_ctx *c = (ess_cuda_ctx *)ctx;
     ess_status st = ess_cuda_enter(c, err);
     if (st) return st;
-    if (!c->vol || !c->have_tf)
-        return ess_fail(err, ESS_E_INTERNAL, "cuda classify: called before load_volume/set_tf");
-
     classify_args a;
-    a.dx = c->dims[0];
-    a.dy = c->dims[1];
-    a.dz = c->dims[2];
-    a.lut = c->lut;
-    a.prefix = c->d_prefix;
-    a.counters = c->d_counters;
-    a.words_per_row = (uint32_t)((a.dx + 31) / 32);
-    a.maskbits = NULL;
-    a.bflags = NULL;
-    a.bB = 1;
-    a.nbx = a.nby = 0;
+    st = classify_prepare(c, &a, err);
+    if (st) return st;
     size_t words = (size_t)a.words_per_row * (size_t)a.dy * (size_t)a.dz;
     if (mask) {
         st = ess_cuda_reserve((void **)&c->d_maskbits, &c->maskbits_cap, words * sizeof(uint32_t),
@@ -480,18 +468,8 @@ ess_status ess_cuda_classify(void *ctx, uint8_t *mask, ess_classify_result *res,
         if (st) return st;
         a.maskbits = c->d_maskbits;
     }
-    if ((a.dy + CL_TY - 1) / CL_TY > 65535 || (a.dz + CL_ZR - 1) / CL_ZR > 65535)
-        return ess_fail(err, ESS_E_BACKEND, "cuda classify: volume too tall for the launch grid");
-
-    ESS_CU(err, cudaMemsetAsync(c->d_counters, 0, 2 * sizeof(unsigned long long), c->stream),
-           "cudaMemsetAsync(classify counters)");
     ESS_CU(err, cudaEventRecord(c->ev0, c->stream), "cudaEventRecord(classify start)");
-    switch (c->dtype) {
-    case ESS_VOXEL_U8: st = launch_classify<unsigned char, false>(c, a, err); break;
-    case ESS_VOXEL_U16: st = launch_classify<unsigned short, false>(c, a, err); break;
-    case ESS_VOXEL_I16: st = launch_classify<short, false>(c, a, err); break;
-    default: st = launch_classify<float, false>(c, a, err); break;
-    }
+    st = classify_launch<false>(c, a, err);
     if (st) return st;
     ESS_CU(err, cudaEventRecord(c->ev1, c->stream), "cudaEventRecord(classify end)");
     double ms = 0.0;

@@ -18,9 +18,8 @@
  * cell being non-empty (24 bytes a cell, with the sort's second buffers), so
  * the count is read back only once, to size the sort.
  *
- * Also here: the root's box (a union over all cells), the entry of both
- * cell builders (validation, then cells, then binned or parallel) and the
- * memory of all k-d builders. */
+ * Also here: the root's box (a union over all cells) and the memory of all
+ * k-d builders. Their entry is kd.cu. */
 #include <stdlib.h>
 #include <string.h>
 
@@ -307,27 +306,4 @@ ess_status ess_cuda_kd_root(ess_cuda_ctx *c, int32_t lo[3], int32_t hi[3], ess_e
             return ess_fail(err, ESS_E_INTERNAL, "cuda kd: root box [%d,%d) on axis %d of %d", lo[a], hi[a], a, c->dims[a]);
     }
     return ESS_OK;
-}
-
-ess_status ess_cuda_kd_build(ess_cuda_ctx *c, const ess_build_params *p, int builder, ess_hierarchy *tree,
-                             ess_phases *ph, ess_error *err)
-{
-    memset(tree, 0, sizeof *tree);
-    if (p->bins < 2 || p->bins > ESS_KD_MAX_BINS)
-        return ess_fail(err, ESS_E_USAGE, "cuda kd: --bins %u: expected 2..%d", p->bins, ESS_KD_MAX_BINS);
-    if (p->mls > 2048) return ess_fail(err, ESS_E_USAGE, "cuda kd: --mls %u is larger than 2048", p->mls);
-    if (builder != ESS_KD_BUILDER_BINNED && builder != ESS_KD_BUILDER_PARALLEL)
-        return ess_fail(err, ESS_E_INTERNAL, "cuda kd: builder %s is not a cell builder", ess_kd_builder_name(builder));
-    ess_status st = ess_cuda_kd_cells(c, ph, err);
-    if (st) return st;
-    if (c->kd.n == 0) {
-        /* nothing visible: the empty tree */
-        ess_phases_add(ph, "split", 0.0);
-        return ESS_OK;
-    }
-    st = builder == ESS_KD_BUILDER_BINNED ? ess_cuda_kd_binned(c, p, tree, ph, err)
-                                          : ess_cuda_kd_parallel(c, p, tree, ph, err);
-    if (!st) st = ess_hierarchy_check(tree, c->dims, err);
-    if (st) ess_hierarchy_free(tree);
-    return st;
 }

@@ -15,9 +15,64 @@
 #include <cmocka.h>
 
 #include "essbench/backend.h"
+#include "essbench/classify.h"
 #include "essbench/plugin.h"
 #include "essbench/tf.h"
 #include "essbench/volume.h"
+
+/* ---- the brute-force occupancy -------------------------------------------- */
+
+/* alpha > 0 somewhere on [mn, mx] (alpha is piecewise linear: the ends and
+ * the entries strictly between them), in double. */
+static inline int ref_visible(const ess_tf *tf, float mn, float mx)
+{
+    ess_tf_lut lut = ess_tf_lut_of(tf);
+    double pa = ess_tf_pos(&lut, mn), pb = ess_tf_pos(&lut, mx);
+    const float *e = tf->rgba;
+    const double ends[2] = {pa, pb};
+    for (int k = 0; k < 2; k++) {
+        uint32_t i = (uint32_t)ends[k];
+        if (i > tf->entries - 2) i = tf->entries - 2;
+        double f = ends[k] - i;
+        if ((1.0 - f) * e[4 * i + 3] + f * e[4 * i + 7] > 0.0) return 1;
+    }
+    for (uint32_t i = (uint32_t)pa + 1; (double)i < pb; i++)
+        if (e[4 * i + 3] > 0.0f) return 1;
+    return 0;
+}
+
+/* One byte per voxel (x fastest): its region is occupied (NaN ignored, a
+ * neighbourhood of only NaN empty), by a triple loop over each voxel's
+ * clamped 3x3x3 neighbourhood and ref_visible: independent of the
+ * production rule (classify.h). count (may be NULL): the occupied voxels. */
+static inline uint8_t *ref_occupancy(const ess_volume *vol, const ess_tf *tf, uint64_t *count)
+{
+    const int64_t X = (int64_t)vol->dims[0], Y = (int64_t)vol->dims[1], Z = (int64_t)vol->dims[2];
+    uint8_t *occ = calloc((size_t)(X * Y * Z), 1);
+    assert_non_null(occ);
+    uint64_t n = 0;
+    for (int64_t z = 0; z < Z; z++)
+        for (int64_t y = 0; y < Y; y++)
+            for (int64_t x = 0; x < X; x++) {
+                float mn = NAN, mx = NAN;
+                for (int dz = -1; dz <= 1; dz++)
+                    for (int dy = -1; dy <= 1; dy++)
+                        for (int dx = -1; dx <= 1; dx++) {
+                            int64_t a = x + dx, b = y + dy, c = z + dz;
+                            a = a < 0 ? 0 : (a >= X ? X - 1 : a);
+                            b = b < 0 ? 0 : (b >= Y ? Y - 1 : b);
+                            c = c < 0 ? 0 : (c >= Z ? Z - 1 : c);
+                            float v = ess_volume_voxel_f(vol, (uint64_t)(a + X * (b + Y * c)));
+                            if (v != v) continue;
+                            mn = mn != mn || v < mn ? v : mn;
+                            mx = mx != mx || v > mx ? v : mx;
+                        }
+                occ[x + X * (y + Y * z)] = (uint8_t)(mn == mn && ref_visible(tf, mn, mx));
+                n += occ[x + X * (y + Y * z)];
+            }
+    if (count) *count = n;
+    return occ;
+}
 
 /* splitmix64: small, seedable, the same everywhere. */
 static inline uint64_t rng_next(uint64_t *s)

@@ -6,51 +6,6 @@
 
 #include "essbench/classify.h"
 
-static int ref_visible(const ess_tf *tf, float mn, float mx)
-{
-    ess_tf_lut lut = ess_tf_lut_of(tf);
-    double pa = ess_tf_pos(&lut, mn), pb = ess_tf_pos(&lut, mx);
-    const float *e = tf->rgba;
-    const double ends[2] = {pa, pb};
-    for (int k = 0; k < 2; k++) {
-        double p = ends[k];
-        uint32_t i = (uint32_t)p;
-        if (i > tf->entries - 2) i = tf->entries - 2;
-        double f = p - i;
-        if ((1.0 - f) * e[4 * i + 3] + f * e[4 * i + 7] > 0.0) return 1;
-    }
-    for (uint32_t i = 0; i < tf->entries; i++)
-        if ((double)i > pa && (double)i < pb && e[4 * i + 3] > 0.0f) return 1;
-    return 0;
-}
-
-static uint8_t *ref_mask(const ess_volume *vol, const ess_tf *tf, uint64_t *count)
-{
-    const int64_t X = (int64_t)vol->dims[0], Y = (int64_t)vol->dims[1], Z = (int64_t)vol->dims[2];
-    uint8_t *m = calloc(vol->voxels, 1);
-    *count = 0;
-    for (int64_t z = 0; z < Z; z++)
-        for (int64_t y = 0; y < Y; y++)
-            for (int64_t x = 0; x < X; x++) {
-                float mn = NAN, mx = NAN;
-                for (int64_t dz = -1; dz <= 1; dz++)
-                    for (int64_t dy = -1; dy <= 1; dy++)
-                        for (int64_t dx = -1; dx <= 1; dx++) {
-                            int64_t xx = x + dx < 0 ? 0 : (x + dx >= X ? X - 1 : x + dx);
-                            int64_t yy = y + dy < 0 ? 0 : (y + dy >= Y ? Y - 1 : y + dy);
-                            int64_t zz = z + dz < 0 ? 0 : (z + dz >= Z ? Z - 1 : z + dz);
-                            float v = ess_volume_voxel_f(vol, (uint64_t)(xx + X * (yy + Y * zz)));
-                            if (v != v) continue;
-                            mn = mn != mn || v < mn ? v : mn;
-                            mx = mx != mx || v > mx ? v : mx;
-                        }
-                uint8_t occ = (uint8_t)(mn == mn && ref_visible(tf, mn, mx));
-                m[x + X * (y + Y * z)] = occ;
-                *count += occ;
-            }
-    return m;
-}
-
 static void check_case(const uint64_t dims[3], ess_voxel_type type, test_pattern pat, uint64_t seed, int nan_holes)
 {
     const ess_backend_v1 *be = load_backend("omp");
@@ -71,7 +26,7 @@ static void check_case(const uint64_t dims[3], ess_voxel_type type, test_pattern
         ess_error err;
         assert_int_equal(be->classify(ctx, mask, &res, NULL, &err), ESS_OK);
         uint64_t ref_count;
-        uint8_t *ref = ref_mask(&vol, &tf, &ref_count);
+        uint8_t *ref = ref_occupancy(&vol, &tf, &ref_count);
         assert_int_equal(res.occupied_voxels, ref_count);
         assert_memory_equal(mask, ref, n);
         /* bricks: brute force over 8^3 blocks of the reference mask */

@@ -403,7 +403,7 @@ static void fixture_open(fixture *f, const vol_case *vc, uint64_t seed)
     }
     wrap_volume(f->buf, dims, vc->type, &f->vol);
     make_sparse_tf(f->vol.value_min, f->vol.value_max, vc->thresh, seed * 3 + 7, &f->tf);
-    f->occ = ref_occupancy(&f->vol, &f->tf);
+    f->occ = ref_occupancy(&f->vol, &f->tf, NULL);
     for (int a = 0; a < 3; a++) f->d[a] = (int64_t)dims[a];
 }
 
@@ -593,7 +593,7 @@ static void test_paths_and_rebuilds(void **state)
     ess_tf tf2;
     make_sparse_tf(f.vol.value_min, f.vol.value_max, 0.7, 4321, &tf2);
     assert_int_equal(gpu->set_tf(bo, &tf2, &err), ESS_OK);
-    uint8_t *occ2 = ref_occupancy(&f.vol, &tf2);
+    uint8_t *occ2 = ref_occupancy(&f.vol, &tf2, NULL);
     ess_hierarchy want2 = ref_tree(occ2, f.d, &p);
     build_tree(gpu, bo, &p, &a3, NULL);
     expect_same_tree(&a3.tree, &want2, "cuda", "reference", "after set_tf");

@@ -14,54 +14,6 @@
 #include "../src/run_options.h"
 #include "essbench/classify.h"
 
-/* ---- the brute-force occupancy ------------------------------------------------ */
-
-/* alpha > 0 somewhere on [mn, mx]: the interpolated alpha at both ends, or
- * any table entry strictly between them (alpha is piecewise linear). */
-static int ref_visible(const ess_tf *tf, float mn, float mx)
-{
-    ess_tf_lut lut = ess_tf_lut_of(tf);
-    const double pa = ess_tf_pos(&lut, mn), pb = ess_tf_pos(&lut, mx);
-    const float *e = tf->rgba;
-    const double ends[2] = {pa, pb};
-    for (int k = 0; k < 2; k++) {
-        uint32_t i = (uint32_t)ends[k];
-        if (i > tf->entries - 2) i = tf->entries - 2;
-        const double f = ends[k] - i;
-        if ((1.0 - f) * e[4 * i + 3] + f * e[4 * i + 7] > 0.0) return 1;
-    }
-    /* only the entries in (pa, pb): tables of integer volumes are large */
-    for (uint32_t i = (uint32_t)pa; i < tf->entries && (double)i < pb; i++)
-        if ((double)i > pa && e[4 * i + 3] > 0.0f) return 1;
-    return 0;
-}
-
-/* One byte per voxel: its region is occupied (NaN ignored, all-NaN empty). */
-static uint8_t *ref_occupancy(const ess_volume *vol, const ess_tf *tf)
-{
-    const int64_t X = (int64_t)vol->dims[0], Y = (int64_t)vol->dims[1], Z = (int64_t)vol->dims[2];
-    uint8_t *m = calloc(vol->voxels, 1);
-    assert_non_null(m);
-    for (int64_t z = 0; z < Z; z++)
-        for (int64_t y = 0; y < Y; y++)
-            for (int64_t x = 0; x < X; x++) {
-                float mn = NAN, mx = NAN;
-                for (int64_t dz = -1; dz <= 1; dz++)
-                    for (int64_t dy = -1; dy <= 1; dy++)
-                        for (int64_t dx = -1; dx <= 1; dx++) {
-                            const int64_t xx = x + dx < 0 ? 0 : (x + dx >= X ? X - 1 : x + dx);
-                            const int64_t yy = y + dy < 0 ? 0 : (y + dy >= Y ? Y - 1 : y + dy);
-                            const int64_t zz = z + dz < 0 ? 0 : (z + dz >= Z ? Z - 1 : z + dz);
-                            const float v = ess_volume_voxel_f(vol, (uint64_t)(xx + X * (yy + Y * zz)));
-                            if (v != v) continue;
-                            mn = mn != mn || v < mn ? v : mn;
-                            mx = mx != mx || v > mx ? v : mx;
-                        }
-                m[x + X * (y + Y * z)] = (uint8_t)(mn == mn && ref_visible(tf, mn, mx));
-            }
-    return m;
-}
-
 /* ---- building -------------------------------------------------------------- */
 
 static ess_build_params hybrid_params(uint32_t cell)
@@ -178,7 +130,7 @@ static void test_cells_brute_force(void **state)
         ess_tf tf;
         open_case(&cell_cases[c], 900 + 13 * c, &buf, &vol, &tf);
         void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
-        uint8_t *occ = ref_occupancy(&vol, &tf);
+        uint8_t *occ = ref_occupancy(&vol, &tf, NULL);
         uint64_t occupied = 0;
         for (uint64_t i = 0; i < vol.voxels; i++) occupied += occ[i];
         /* the edge cases are what they claim to be */

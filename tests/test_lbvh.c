@@ -14,52 +14,6 @@
 /* The sort is private to the plugin; its source is compiled in here. */
 #include "../src/backend_omp/radix_sort.c"
 
-/* ---- brute-force classification (as tests/test_classify.c) -------------- */
-
-static int ref_visible(const ess_tf *tf, float mn, float mx)
-{
-    ess_tf_lut lut = ess_tf_lut_of(tf);
-    double pa = ess_tf_pos(&lut, mn), pb = ess_tf_pos(&lut, mx);
-    const float *e = tf->rgba;
-    const double ends[2] = {pa, pb};
-    for (int k = 0; k < 2; k++) {
-        double p = ends[k];
-        uint32_t i = (uint32_t)p;
-        if (i > tf->entries - 2) i = tf->entries - 2;
-        double f = p - i;
-        if ((1.0 - f) * e[4 * i + 3] + f * e[4 * i + 7] > 0.0) return 1;
-    }
-    /* the entries strictly inside (pa, pb) */
-    for (uint32_t i = (uint32_t)pa + 1; (double)i < pb; i++)
-        if (e[4 * i + 3] > 0.0f) return 1;
-    return 0;
-}
-
-static uint8_t *ref_mask(const ess_volume *vol, const ess_tf *tf)
-{
-    const int64_t X = (int64_t)vol->dims[0], Y = (int64_t)vol->dims[1], Z = (int64_t)vol->dims[2];
-    uint8_t *m = calloc(vol->voxels, 1);
-    assert_non_null(m);
-    for (int64_t z = 0; z < Z; z++)
-        for (int64_t y = 0; y < Y; y++)
-            for (int64_t x = 0; x < X; x++) {
-                float mn = NAN, mx = NAN;
-                for (int64_t dz = -1; dz <= 1; dz++)
-                    for (int64_t dy = -1; dy <= 1; dy++)
-                        for (int64_t dx = -1; dx <= 1; dx++) {
-                            int64_t xx = x + dx < 0 ? 0 : (x + dx >= X ? X - 1 : x + dx);
-                            int64_t yy = y + dy < 0 ? 0 : (y + dy >= Y ? Y - 1 : y + dy);
-                            int64_t zz = z + dz < 0 ? 0 : (z + dz >= Z ? Z - 1 : z + dz);
-                            float v = ess_volume_voxel_f(vol, (uint64_t)(xx + X * (yy + Y * zz)));
-                            if (v != v) continue;
-                            mn = mn != mn || v < mn ? v : mn;
-                            mx = mx != mx || v > mx ? v : mx;
-                        }
-                m[x + X * (y + Y * z)] = (uint8_t)(mn == mn && ref_visible(tf, mn, mx));
-            }
-    return m;
-}
-
 /* The non-empty bricks of edge B, by a loop over each brick's voxels. */
 typedef struct ref_bricks {
     int64_t nb[3];
@@ -241,7 +195,7 @@ static void check_case(const uint64_t dims[3], ess_voxel_type type, test_pattern
     double lo = vol.value_min, hi = vol.value_max > vol.value_min ? vol.value_max : vol.value_min + 1;
     make_tf(lo, hi, seed * 17 + 3, 1, &tf);
     void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
-    uint8_t *mask = ref_mask(&vol, &tf);
+    uint8_t *mask = ref_occupancy(&vol, &tf, NULL);
     for (int b = 0; b < nbricks; b++) {
         ref_bricks r = ref_bricks_of(&vol, mask, bricks[b]);
         ess_accel acc;

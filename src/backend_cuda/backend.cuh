@@ -163,7 +163,7 @@ typedef struct ess_cuda_ctx {
     const ess_node *d_use_nodes;
     uint32_t use_node_count;
     int use_stack;
-    int use_stale;             /* the tree in use was rebuilt: use_accel again */
+    int use_stale;             /* the tree (or our grid's flags) in use was rebuilt: use_accel again */
 
     /* Scratch. */
     float4 *d_image;

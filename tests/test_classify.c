@@ -1,10 +1,22 @@
 /* Classification on the OpenMP backend against a brute-force reference: a
  * triple loop over each voxel's clamped 3x3x3 neighbourhood, and an
  * independent test of "alpha > 0 somewhere on [min, max]" (interpolated
- * alpha at both ends, or any table entry strictly inside). */
+ * alpha at both ends, or any table entry strictly inside).
+ *
+ * omp_classify_bricks (the plugin's brick flags at any edge B, which the
+ * LBVH uses without a mask) is private to the plugin, so its file is
+ * compiled in here with volume.c, which sets up its context. */
 #include "support.h"
 
+#include <omp.h>
+
 #include "essbench/classify.h"
+
+#include "../src/backend_omp/classify.c"
+#include "../src/backend_omp/volume.c"
+
+/* The one function of backend.c that the two files call. */
+double omp_now_ms(void) { return 0.0; }
 
 static void check_case(const uint64_t dims[3], ess_voxel_type type, test_pattern pat, uint64_t seed, int nan_holes)
 {
@@ -106,6 +118,98 @@ static void test_spike_between_values(void **state)
     ess_volume_close(&vol);
 }
 
+/* omp_classify_bricks at brick edge B, in each of its modes (mask and
+ * count, count only, mask only, flags only: the early exits) and at three
+ * thread counts, against the reference mask: the flags are the OR of each
+ * brick's voxels (clipped at the volume), the mask and count those of the
+ * reference. */
+static void check_bricks(const uint64_t dims[3], ess_voxel_type type, uint64_t seed, const uint32_t *Bs, int nB)
+{
+    uint64_t s = seed;
+    const uint64_t n = dims[0] * dims[1] * dims[2];
+    void *buf = make_voxels(dims, type, (test_pattern)(rng_next(&s) % 4), rng_next(&s));
+    /* NaN holes (some regions of only NaN) and infinities; int16 below zero */
+    for (uint64_t i = 0; i < n; i++) {
+        const uint64_t r = rng_next(&s) % 16;
+        if (type == ESS_VOXEL_F32 && r < 3) ((float *)buf)[i] = r == 0 ? INFINITY : NAN;
+        if (type == ESS_VOXEL_F64 && r < 2) ((double *)buf)[i] = r == 0 ? -INFINITY : NAN;
+        if (type == ESS_VOXEL_I16 && r < 4) ((int16_t *)buf)[i] = (int16_t)(-32768 + (int)(rng_next(&s) % 65536));
+    }
+    ess_volume vol;
+    wrap_volume(buf, dims, type, &vol);
+    ess_tf tf;
+    double lo = vol.value_min, hi = vol.value_max > vol.value_min ? vol.value_max : vol.value_min + 1;
+    make_tf(lo, hi, rng_next(&s), 1, &tf);
+    uint64_t ref_count;
+    uint8_t *ref = ref_occupancy(&vol, &tf, &ref_count);
+    omp_ctx c;
+    memset(&c, 0, sizeof c);
+    ess_error err;
+    assert_int_equal(omp_load_volume(&c, &vol, NULL, &err), ESS_OK);
+    assert_int_equal(omp_set_tf(&c, &tf, &err), ESS_OK);
+    uint8_t *mask = malloc(n);
+    assert_non_null(mask);
+    const int threads[3] = {1, 2, 3};
+    for (int b = 0; b < nB; b++) {
+        const uint64_t B = Bs[b], nb[3] = {(dims[0] + B - 1) / B, (dims[1] + B - 1) / B, (dims[2] + B - 1) / B};
+        uint8_t *want = calloc(nb[0] * nb[1] * nb[2], 1), *flags = malloc(nb[0] * nb[1] * nb[2]);
+        assert_non_null(want);
+        assert_non_null(flags);
+        for (uint64_t z = 0; z < dims[2]; z++)
+            for (uint64_t y = 0; y < dims[1]; y++)
+                for (uint64_t x = 0; x < dims[0]; x++)
+                    want[(z / B * nb[1] + y / B) * nb[0] + x / B] |= ref[(z * dims[1] + y) * dims[0] + x];
+        for (int mode = 0; mode < 4; mode++) {
+            omp_set_num_threads(threads[(b + mode) % 3]);
+            uint64_t count = ~0ull;
+            memset(mask, 0xEE, n);
+            memset(flags, 0xEE, nb[0] * nb[1] * nb[2]);
+            assert_int_equal(omp_classify_bricks(&c, (uint32_t)B, mode & 1 ? mask : NULL, flags,
+                                                 mode & 2 ? &count : NULL, &err),
+                             ESS_OK);
+            if (memcmp(flags, want, nb[0] * nb[1] * nb[2]) != 0) {
+                fprintf(stderr, "dims %llux%llux%llu type %d B %llu mode %d: brick flags differ\n",
+                        (unsigned long long)dims[0], (unsigned long long)dims[1], (unsigned long long)dims[2],
+                        (int)type, (unsigned long long)B, mode);
+                fail();
+            }
+            if (mode & 1) assert_memory_equal(mask, ref, n);
+            if (mode & 2) assert_int_equal(count, ref_count);
+        }
+        free(want);
+        free(flags);
+    }
+    omp_set_num_threads(omp_get_num_procs());
+    free(mask);
+    free(c.table);
+    free(c.alpha_prefix);
+    free(c.voxels);
+    free(ref);
+    ess_tf_free(&tf);
+    ess_volume_close(&vol);
+    free(buf);
+}
+
+/* Brick edges that divide 32, that do not, above 32 (one brick cut into
+ * boxes), above a whole halo read (1024 voxels along x), above the volume;
+ * odd sizes, 1-voxel axes, volumes wider than one halo read. */
+static void test_bricks_any_edge(void **state)
+{
+    (void)state;
+    const uint32_t Bs[] = {1, 3, 8, 12, 31, 32, 33, 50, 1 << 30};
+    const struct { uint64_t dims[3]; ess_voxel_type type; } cases[] = {
+        {{37, 29, 41}, ESS_VOXEL_U8},  {{1, 40, 33}, ESS_VOXEL_U8},   {{35, 1, 1}, ESS_VOXEL_U16},
+        {{33, 34, 2}, ESS_VOXEL_I16},  {{29, 37, 30}, ESS_VOXEL_F32}, {{17, 1, 45}, ESS_VOXEL_F32},
+        {{30, 33, 19}, ESS_VOXEL_F64}, {{65, 3, 64}, ESS_VOXEL_U8},
+    };
+    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++)
+        check_bricks(cases[i].dims, cases[i].type, 500 + i, Bs, (int)(sizeof Bs / sizeof Bs[0]));
+    const uint32_t wide[] = {2, 8, 40, 1000, 1025, 1500, 2100};
+    const uint64_t d1[3] = {2100, 3, 34}, d2[3] = {1030, 2, 2};
+    check_bricks(d1, ESS_VOXEL_U8, 600, wide, (int)(sizeof wide / sizeof wide[0]));
+    check_bricks(d2, ESS_VOXEL_F32, 601, wide, (int)(sizeof wide / sizeof wide[0]));
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -113,6 +217,7 @@ int main(void)
         cmocka_unit_test(test_types),
         cmocka_unit_test(test_nonfinite),
         cmocka_unit_test(test_spike_between_values),
+        cmocka_unit_test(test_bricks_any_edge),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

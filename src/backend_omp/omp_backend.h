@@ -32,7 +32,9 @@ ess_status omp_classify(void *ctx, uint8_t *mask, ess_classify_result *res, ess_
                         ess_error *err);
 /* The classification of omp_classify at any brick edge: flags (one byte per
  * brick of edge `brick`, x fastest, clipped at the volume's far faces) is set
- * iff the brick holds an occupied voxel region. mask and occupied optional. */
+ * iff the brick holds an occupied voxel region. mask and occupied optional;
+ * with neither, a brick is done at its first occupied voxel (the fastest
+ * form, the LBVH's). */
 ess_status omp_classify_bricks(omp_ctx *c, uint32_t brick, uint8_t *mask, uint8_t *flags, uint64_t *occupied,
                                ess_error *err);
 /* The LBVH over the non-empty bricks (lbvh.c). */

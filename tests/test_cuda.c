@@ -114,35 +114,8 @@ static void test_device_out_of_range(void **state)
 }
 
 /* ------------------------------------------------------------------------ */
-/* Occupancy: brute force (a triple loop over each voxel's 27 neighbours)
- * and the OpenMP backend, every voxel type, linear and texture read paths. */
-static void brute_mask(const ess_volume *vol, const ess_tf *tf, uint8_t *mask, uint64_t *occ)
-{
-    ess_tf_lut lut = ess_tf_lut_of(tf);
-    const int64_t X = (int64_t)vol->dims[0], Y = (int64_t)vol->dims[1], Z = (int64_t)vol->dims[2];
-    *occ = 0;
-    for (int64_t z = 0; z < Z; z++)
-        for (int64_t y = 0; y < Y; y++)
-            for (int64_t x = 0; x < X; x++) {
-                float mn = NAN, mx = NAN;
-                for (int dz = -1; dz <= 1; dz++)
-                    for (int dy = -1; dy <= 1; dy++)
-                        for (int dx = -1; dx <= 1; dx++) {
-                            int64_t a = x + dx, b = y + dy, c = z + dz;
-                            a = a < 0 ? 0 : (a >= X ? X - 1 : a);
-                            b = b < 0 ? 0 : (b >= Y ? Y - 1 : b);
-                            c = c < 0 ? 0 : (c >= Z ? Z - 1 : c);
-                            float v = ess_volume_voxel_f(vol, (uint64_t)(a + X * (b + Y * c)));
-                            if (v != v) continue;
-                            mn = mn != mn || v < mn ? v : mn;
-                            mx = mx != mx || v > mx ? v : mx;
-                        }
-                int o = mn == mn && ess_tf_range_visible(&lut, NULL, mn, mx);
-                mask[x + X * (y + Y * z)] = (uint8_t)o;
-                *occ += (uint64_t)o;
-            }
-}
-
+/* Occupancy: brute force (ref_occupancy of support.h, independent of the
+ * production rule) and the OpenMP backend, every voxel type, linear and texture read paths. */
 /* path 0: the default (linear copy; packed kernel for uint8), 1: the
  * generic kernel on the linear copy, 2: the generic kernel on the texture. */
 static void check_classify_case(const uint64_t dims[3], ess_voxel_type type, test_pattern pat, uint64_t seed,
@@ -177,7 +150,9 @@ static void check_classify_case(const uint64_t dims[3], ess_voxel_type type, tes
         assert_true(has_phase(&ph, "classify"));
         assert_int_equal(cpu->classify(cc, mc, &rc, NULL, &err), ESS_OK);
         uint64_t ob;
-        brute_mask(&vol, &tf, mb, &ob);
+        uint8_t *ref = ref_occupancy(&vol, &tf, &ob);
+        memcpy(mb, ref, n);
+        free(ref);
         assert_int_equal(rg.occupied_voxels, ob);
         assert_int_equal(rg.occupied_voxels, rc.occupied_voxels);
         assert_int_equal(rg.nonempty_bricks, rc.nonempty_bricks);

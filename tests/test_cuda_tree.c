@@ -19,8 +19,8 @@
 
 /* ---- brute force: the non-empty bricks ------------------------------------ */
 
-/* Brick flags of edge B from a triple loop over each voxel's clamped 3x3x3
- * neighbourhood; returns the count of set flags. */
+/* Brick flags of edge B from the brute-force voxel occupancy (ref_occupancy
+ * of support.h); returns the count of set flags. */
 static uint64_t ref_bricks(const ess_volume *vol, const ess_tf *tf, int64_t B, uint8_t **flags, int64_t nb[3])
 {
     const int64_t X = (int64_t)vol->dims[0], Y = (int64_t)vol->dims[1], Z = (int64_t)vol->dims[2];
@@ -29,28 +29,17 @@ static uint64_t ref_bricks(const ess_volume *vol, const ess_tf *tf, int64_t B, u
     nb[2] = (Z + B - 1) / B;
     uint8_t *f = calloc((size_t)(nb[0] * nb[1] * nb[2]), 1);
     assert_non_null(f);
+    uint8_t *occ = ref_occupancy(vol, tf, NULL);
     uint64_t count = 0;
     for (int64_t z = 0; z < Z; z++)
         for (int64_t y = 0; y < Y; y++)
             for (int64_t x = 0; x < X; x++) {
-                float mn = NAN, mx = NAN;
-                for (int dz = -1; dz <= 1; dz++)
-                    for (int dy = -1; dy <= 1; dy++)
-                        for (int dx = -1; dx <= 1; dx++) {
-                            int64_t a = x + dx, b = y + dy, c = z + dz;
-                            a = a < 0 ? 0 : (a >= X ? X - 1 : a);
-                            b = b < 0 ? 0 : (b >= Y ? Y - 1 : b);
-                            c = c < 0 ? 0 : (c >= Z ? Z - 1 : c);
-                            float v = ess_volume_voxel_f(vol, (uint64_t)(a + X * (b + Y * c)));
-                            if (v != v) continue;
-                            mn = mn != mn || v < mn ? v : mn;
-                            mx = mx != mx || v > mx ? v : mx;
-                        }
-                if (!(mn == mn && ref_visible(tf, mn, mx))) continue;
+                if (!occ[x + X * (y + Y * z)]) continue;
                 uint8_t *q = &f[x / B + nb[0] * (y / B + nb[1] * (z / B))];
                 count += *q == 0;
                 *q = 1;
             }
+    free(occ);
     *flags = f;
     return count;
 }

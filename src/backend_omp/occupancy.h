@@ -59,21 +59,21 @@ static inline int32_t occ_box_end(int32_t x, int64_t U, int32_t x1)
 #define OCC_BOX_CALL(SUF, W)                                                                            \
     occ_box_##SUF(r, (const W *)rows + off, stride, (const W *)cols + off, (const W *)cols + stride + off, n, g, \
                   sc, words)
-static inline int64_t occ_box_any(const omp_occ_rule *r, const void *rows, const void *cols, size_t off,
-                                  size_t stride, const int32_t n[3], const omp_occ_groups *g, void *sc,
+static inline int64_t occ_box_any(const omp_occ_rule *r, int nan_free, const void *rows, const void *cols,
+                                  size_t off, size_t stride, const int32_t n[3], const omp_occ_groups *g, void *sc,
                                   uint32_t *words)
 {
     switch (r->type) {
     case ESS_VOXEL_U8: return OCC_BOX_CALL(u8, uint8_t);
     case ESS_VOXEL_U16: return OCC_BOX_CALL(u16, uint16_t);
     case ESS_VOXEL_I16: return OCC_BOX_CALL(i16, int16_t);
-    default: return OCC_BOX_CALL(f32, float);
+    default: return nan_free ? OCC_BOX_CALL(f32n, float) : OCC_BOX_CALL(f32, float);
     }
 }
 
 #define OCC_FILL_CALL(SUF, W)                                                                           \
     occ_fill_##SUF(vol->data, dims, o[1], n[1], o[2], n[2], xa, xb, rows, stride, cols, (W *)cols + stride)
-static inline void occ_fill_any(const ess_volume *vol, const int32_t dims[3], const int32_t o[3],
+static inline void occ_fill_any(const ess_volume *vol, int nan_free, const int32_t dims[3], const int32_t o[3],
                                 const int32_t n[3], int32_t xa, int32_t xb, void *rows, void *cols,
                                 size_t stride)
 {
@@ -81,8 +81,14 @@ static inline void occ_fill_any(const ess_volume *vol, const int32_t dims[3], co
     case ESS_VOXEL_U8: OCC_FILL_CALL(u8, uint8_t); break;
     case ESS_VOXEL_U16: OCC_FILL_CALL(u16, uint16_t); break;
     case ESS_VOXEL_I16: OCC_FILL_CALL(i16, int16_t); break;
-    case ESS_VOXEL_F32: OCC_FILL_CALL(f32, float); break;
-    default: OCC_FILL_CALL(f64, float); break;
+    case ESS_VOXEL_F32:
+        if (nan_free) OCC_FILL_CALL(f32n, float);
+        else OCC_FILL_CALL(f32, float);
+        break;
+    default:
+        if (nan_free) OCC_FILL_CALL(f64n, float);
+        else OCC_FILL_CALL(f64, float);
+        break;
     }
 }
 
@@ -102,6 +108,14 @@ static inline ess_status omp_occ_walk_run(const omp_occ_walk *w, uint64_t *occup
     const int64_t K = U < OCC_SPAN ? OCC_SPAN / U : 1; /* units per item */
     const int64_t ix = (nu[0] + K - 1) / K, items = ix * nu[1] * nu[2];
     const size_t wsize = occ_wsize(vol->type);
+    /* The backend trusts vol->nonfinite, the count of NaN and +-Inf that
+     * ess_volume_open and ess_volume_wrap make (src/volume.c): at 0 the float
+     * passes skip the NaN mapping (occupancy_box.h). A NaN there all the same
+     * would pass through the plain min/max and give wrong regions (never an
+     * index out of the tables: ess_tf_pos maps NaN to 0). A NaN-free float64
+     * stays NaN-free narrowed to float; the infinities that narrowing can
+     * make are ordered by plain min and max. */
+    const int nan_free = vol->nonfinite == 0;
     const size_t stride = (size_t)(dims[0] < OCC_SPAN ? dims[0] : OCC_SPAN) + 2;
     uint64_t total = 0;
     int failed = 0;
@@ -139,7 +153,7 @@ static inline ess_status omp_occ_walk_run(const omp_occ_walk *w, uint64_t *occup
                             }
                             ce = e;
                         }
-                        if (fa >= 0) occ_fill_any(vol, dims, o, n, fa, fb, rows, cols, stride);
+                        if (fa >= 0) occ_fill_any(vol, nan_free, dims, o, n, fa, fb, rows, cols, stride);
                         for (o[0] = fa; fa >= 0 && o[0] < fb; o[0] += n[0]) {
                             n[0] = occ_box_end(o[0], U, fb) - o[0];
                             if (w->unwanted && w->unwanted(w->arg, o, n)) continue;
@@ -147,7 +161,8 @@ static inline ess_status omp_occ_walk_run(const omp_occ_walk *w, uint64_t *occup
                             omp_occ_groups_of(&g, w->brick, o, n);
                             /* the box's halo rows start at its voxel o - 1, index o - fa */
                             const int64_t c =
-                                occ_box_any(w->rule, rows, cols, (size_t)(o[0] - fa), stride, n, &g, sc, words);
+                                occ_box_any(w->rule, nan_free, rows, cols, (size_t)(o[0] - fa), stride, n, &g, sc,
+                                            words);
                             omp_occ_box b = {{o[0], o[1], o[2]}, {n[0], n[1], n[2]}, c < 0 ? NULL : words,
                                              c < 0 ? 0 : (uint64_t)c};
                             total += b.count;

@@ -4,10 +4,12 @@
  *
  * The 27-neighbourhood min and max are computed separably (a 3-wide min/max
  * along x, then y, then z) in the stored integer type (16 lanes for uint8);
- * floats work in float (float64 narrowed as omp_row_to_float does), where a
- * NaN, ignored by the rule, becomes +inf for the minima and -inf for the
- * maxima as it is read: the passes are plain comparisons, and an all-NaN
- * neighbourhood ends as min > max, unoccupied.
+ * floats work in float (float64 narrowed as omp_row_to_float does). In a
+ * volume that may hold NaN (functions f32), a NaN, ignored by the rule,
+ * becomes +inf for the minima and -inf for the maxima as it is read: the
+ * passes are plain comparisons, and an all-NaN neighbourhood ends as
+ * min > max, unoccupied. A volume without NaN (f32n) skips that mapping,
+ * which is then the identity (infinities need none: min and max order them).
  *
  * Everything here is static (see occupancy.h). */
 #ifndef ESS_OMP_OCCUPANCY_BOX_H
@@ -17,6 +19,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "occupancy_float.h"
 #include "omp_backend.h"
 
 #define OCC_BOX 32                       /* largest box edge: a row is one word */
@@ -37,7 +40,8 @@ static inline size_t occ_wsize(ess_voxel_type t)
  * region is occupied iff max >= minhi[min]; and it only grows as lo falls, so
  * minhi never decreases and a two-pointer walk builds it with about two tests
  * per value. The tests are ess_tf_range_visible on the float values (integers
- * convert to float exactly): the rule of classify.h, bit for bit. */
+ * convert to float exactly): the rule of classify.h, bit for bit. Floats get
+ * the same two tables over TF entries instead of values (occupancy_float.h). */
 typedef struct omp_occ_rule {
     ess_voxel_type type;
     const ess_tf_lut *lut;
@@ -45,13 +49,16 @@ typedef struct omp_occ_rule {
     int32_t *minhi;           /* integer types only */
     int32_t *flat;            /* integer types only, see omp_occ_rule_init */
     int32_t offset, values;
+    omp_occ_fentry *ftab;     /* float types only: lut->entries entries */
 } omp_occ_rule;
 
 static inline void omp_occ_rule_free(omp_occ_rule *r)
 {
     free(r->minhi);
     free(r->flat);
+    free(r->ftab);
     r->minhi = r->flat = NULL;
+    r->ftab = NULL;
 }
 
 static inline ess_status omp_occ_rule_init(omp_occ_rule *r, ess_voxel_type type, const ess_tf_lut *lut,
@@ -66,7 +73,9 @@ static inline ess_status omp_occ_rule_init(omp_occ_rule *r, ess_voxel_type type,
     case ESS_VOXEL_U16: r->values = 65536; break;
     case ESS_VOXEL_I16: r->values = 65536; r->offset = -32768; break;
     case ESS_VOXEL_F32:
-    case ESS_VOXEL_F64: return ESS_OK; /* floats: ess_tf_range_visible per region */
+    case ESS_VOXEL_F64:
+        r->ftab = occ_ftable_new(lut, prefix);
+        return r->ftab ? ESS_OK : ess_fail(err, ESS_E_NOMEM, "omp: out of memory for the visibility table");
     default: return ess_fail(err, ESS_E_INTERNAL, "omp: classify of unknown voxel type %d", (int)type);
     }
     r->minhi = malloc(sizeof(int32_t) * (size_t)r->values);
@@ -197,8 +206,11 @@ static inline uint32_t occ_pack(const uint8_t f[OCC_BOX])
  * the compiler vectorize. OCC(r, lo, hi) is the rule on a range; it only
  * grows with the range, so a range that holds the neighbourhood ranges of a
  * set of voxels (the box's, a slice's, a row's) rules them all out at once
- * when it is invisible, and most of a sparse volume goes that way. FLAT and
- * THRESH: the one-comparison form of the rule (integers, see omp_occ_rule).
+ * when it is invisible, and most of a sparse volume goes that way. FLAT,
+ * THRESH and ABOVE: the one-comparison form of the rule (omp_occ_rule,
+ * occupancy_float.h): when FLAT(r, rowmin, rowmax), ABOVE(r, lo, hi, m, f, n)
+ * sets f[x] to voxel x's bit from the row's m = THRESH(r, rowmin). RED(acc,
+ * OP, v, n) folds v[0..n) into acc with OP (MIN or MAX).
  *
  * The halo of (n+2)^3 values comes as rows of n+2 (row (k, j) at base +
  * (k*(ny+2) + j)*stride), with the range of each of its columns over all its
@@ -212,7 +224,7 @@ static inline uint32_t occ_pack(const uint8_t f[OCC_BOX])
  * occ_box_* are kept out of line and specialized for full-width boxes (loops
  * of a known trip count): inlined into the walk's loop nest, with a run-time
  * width, the same code took 25% longer (N-body 1024^3, uint8, one thread). */
-#define OCC_DEFINE_BOX(SUF, W, IN_MN, IN_MX, MIN, MAX, OCC, FLAT, THRESH, LOWEST, HIGHEST)              \
+#define OCC_DEFINE_BOX(SUF, W, IN_MN, IN_MX, MIN, MAX, OCC, FLAT, THRESH, ABOVE, RED, LOWEST, HIGHEST)  \
     static inline void occ_cols_init_##SUF(W *restrict amn, W *restrict amx, int32_t n)                 \
     {                                                                                                   \
         for (int32_t x = 0; x < n; x++) {                                                               \
@@ -317,17 +329,17 @@ static inline uint32_t occ_pack(const uint8_t f[OCC_BOX])
                         const size_t a = (size_t)k * slice + (size_t)j * nx;                            \
                         occ_max3_##SUF(ymx + a, ymx + a + slice, ymx + a + 2 * slice, hi, nx);          \
                         W rowmax = LOWEST;                                                              \
-                        for (int32_t x = 0; x < nx; x++) rowmax = MAX(rowmax, hi[x]);                   \
+                        RED(rowmax, MAX, hi, nx);                                                       \
                         /* every minimum of the slice is >= kmn[k] */                                   \
                         if (!(OCC(r, kmn[k], rowmax))) continue;                                        \
                         occ_min3_##SUF(ymn + a, ymn + a + slice, ymn + a + 2 * slice, lo, nx);          \
                         W rowmin = HIGHEST;                                                             \
-                        for (int32_t x = 0; x < nx; x++) rowmin = MIN(rowmin, lo[x]);                   \
+                        RED(rowmin, MIN, lo, nx);                                                       \
                         if (!(OCC(r, rowmin, rowmax))) continue;                                        \
                         uint8_t f[OCC_BOX];                                                             \
                         if (FLAT(r, rowmin, rowmax)) {                                                  \
                             const W m = (W)(THRESH(r, rowmin));                                         \
-                            for (int32_t x = 0; x < nx; x++) f[x] = hi[x] >= m;                         \
+                            ABOVE(r, lo, hi, m, f, nx);                                                 \
                         } else                                                                          \
                             for (int32_t x = 0; x < nx; x++) f[x] = (uint8_t)(OCC(r, lo[x], hi[x]));    \
                         for (int32_t x = nx; x < OCC_BOX; x++) f[x] = 0;                                \
@@ -357,23 +369,25 @@ static inline uint32_t occ_pack(const uint8_t f[OCC_BOX])
 #define OCC_IOCC(r, lo, hi) ((int32_t)(hi) >= (r)->minhi[(int32_t)(lo) - (r)->offset])
 #define OCC_IFLAT(r, lo, hi) ((int32_t)(hi) <= (r)->flat[(int32_t)(lo) - (r)->offset])
 #define OCC_ITHRESH(r, lo) ((r)->minhi[(int32_t)(lo) - (r)->offset])
-#define OCC_FFLAT(r, lo, hi) 0
-#define OCC_FTHRESH(r, lo) 0
-/* NaN never reaches MIN/MAX (IN_MN/IN_MX replace it), so plain comparisons
- * give fminf/fmaxf's result. */
+#define OCC_IABOVE(r, lo, hi, m, f, n) for (int32_t x_ = 0; x_ < (n); x_++) (f)[x_] = (hi)[x_] >= (m)
+#define OCC_IRED(acc, OP, v, n) for (int32_t x_ = 0; x_ < (n); x_++) (acc) = OP((acc), (v)[x_])
+/* NaN never reaches MIN/MAX (IN_MN/IN_MX replace it, or the volume has
+ * none), so plain comparisons give fminf/fmaxf's result. */
 #define OCC_FMIN(a, b) ((a) < (b) ? (a) : (b))
 #define OCC_FMAX(a, b) ((a) > (b) ? (a) : (b))
 #define OCC_NAN_HI(v) ((v) == (v) ? (v) : INFINITY)
 #define OCC_NAN_LO(v) ((v) == (v) ? (v) : -INFINITY)
-/* min > max: only NaN was there, nothing can be seen */
-#define OCC_FOCC(r, lo, hi) ((lo) <= (hi) && ess_tf_range_visible((r)->lut, (r)->prefix, (lo), (hi)))
 
-OCC_DEFINE_BOX(u8, uint8_t, OCC_ID, OCC_ID, OCC_IMIN, OCC_IMAX, OCC_IOCC, OCC_IFLAT, OCC_ITHRESH, 0, UINT8_MAX)
-OCC_DEFINE_BOX(u16, uint16_t, OCC_ID, OCC_ID, OCC_IMIN, OCC_IMAX, OCC_IOCC, OCC_IFLAT, OCC_ITHRESH, 0, UINT16_MAX)
-OCC_DEFINE_BOX(i16, int16_t, OCC_ID, OCC_ID, OCC_IMIN, OCC_IMAX, OCC_IOCC, OCC_IFLAT, OCC_ITHRESH, INT16_MIN,
-               INT16_MAX)
-OCC_DEFINE_BOX(f32, float, OCC_NAN_HI, OCC_NAN_LO, OCC_FMIN, OCC_FMAX, OCC_FOCC, OCC_FFLAT, OCC_FTHRESH, -INFINITY,
-               INFINITY)
+OCC_DEFINE_BOX(u8, uint8_t, OCC_ID, OCC_ID, OCC_IMIN, OCC_IMAX, OCC_IOCC, OCC_IFLAT, OCC_ITHRESH, OCC_IABOVE,
+               OCC_IRED, 0, UINT8_MAX)
+OCC_DEFINE_BOX(u16, uint16_t, OCC_ID, OCC_ID, OCC_IMIN, OCC_IMAX, OCC_IOCC, OCC_IFLAT, OCC_ITHRESH, OCC_IABOVE,
+               OCC_IRED, 0, UINT16_MAX)
+OCC_DEFINE_BOX(i16, int16_t, OCC_ID, OCC_ID, OCC_IMIN, OCC_IMAX, OCC_IOCC, OCC_IFLAT, OCC_ITHRESH, OCC_IABOVE,
+               OCC_IRED, INT16_MIN, INT16_MAX)
+OCC_DEFINE_BOX(f32, float, OCC_NAN_HI, OCC_NAN_LO, OCC_FMIN, OCC_FMAX, OCC_FOCC, OCC_FFLAT, OCC_FTHRESH, OCC_FABOVE,
+               OCC_FRED, -INFINITY, INFINITY)
+OCC_DEFINE_BOX(f32n, float, OCC_ID, OCC_ID, OCC_FMIN, OCC_FMAX, OCC_FOCC_N, OCC_FFLAT, OCC_FTHRESH, OCC_FABOVE_N,
+               OCC_FRED, -INFINITY, INFINITY)
 
 /* ---- halo rows -------------------------------------------------------------- */
 
@@ -417,5 +431,7 @@ OCC_DEFINE_FILL(u16, uint16_t, uint16_t, u16)
 OCC_DEFINE_FILL(i16, int16_t, int16_t, i16)
 OCC_DEFINE_FILL(f32, float, float, f32)
 OCC_DEFINE_FILL(f64, double, float, f32)
+OCC_DEFINE_FILL(f32n, float, float, f32n) /* no NaN in the volume (occupancy.h) */
+OCC_DEFINE_FILL(f64n, double, float, f32n)
 
 #endif

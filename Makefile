@@ -89,9 +89,15 @@ $(OMP_SO): $(OMP_OBJ)
 NVCC_FLAGS := -O3 -std=c++17 -Iinclude -Xcompiler -fPIC,-fvisibility=hidden,-Wall,-Wextra,-Werror \
               -Werror all-warnings \
               -gencode arch=compute_90,code=sm_90 -gencode arch=compute_75,code=compute_75
-$(CUDA_SO): $(CUDA_SRC) $(wildcard include/essbench/*.h src/backend_cuda/*.cuh) src/backend_cuda/exports.map
+# One object per source, so that make -j compiles them in parallel (each
+# .cu is a whole program for the device: no relocatable device code).
+CUDA_OBJ  := $(CUDA_SRC:src/backend_cuda/%.cu=$(BUILD)/obj/cuda/%.o)
+$(BUILD)/obj/cuda/%.o: src/backend_cuda/%.cu $(wildcard include/essbench/*.h src/backend_cuda/*.cuh)
 	@mkdir -p $(dir $@)
-	$(NVCC) $(NVCC_FLAGS) -shared -cudart static $(CUDA_SRC) -o $@ \
+	$(NVCC) $(NVCC_FLAGS) -c $< -o $@
+$(CUDA_SO): $(CUDA_OBJ) src/backend_cuda/exports.map
+	@mkdir -p $(dir $@)
+	$(NVCC) $(NVCC_FLAGS) -shared -cudart static $(CUDA_OBJ) -o $@ \
 	    -Xlinker --version-script=src/backend_cuda/exports.map
 
 # Some tests compile backend sources in directly (white-box tests of a unit).

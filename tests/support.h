@@ -74,6 +74,32 @@ static inline uint8_t *ref_occupancy(const ess_volume *vol, const ess_tf *tf, ui
     return occ;
 }
 
+/* Brick flags of edge B from a voxel mask occ (one byte per voxel, x
+ * fastest): one byte per brick, x fastest, bricks clipped at the volume's
+ * far faces, set iff the brick holds a set voxel. nb gets the brick counts;
+ * count (may be NULL) the set flags. */
+static inline uint8_t *ref_brick_flags(const ess_volume *vol, const uint8_t *occ, int64_t B, int64_t nb[3],
+                                       uint64_t *count)
+{
+    const int64_t X = (int64_t)vol->dims[0], Y = (int64_t)vol->dims[1], Z = (int64_t)vol->dims[2];
+    nb[0] = (X + B - 1) / B;
+    nb[1] = (Y + B - 1) / B;
+    nb[2] = (Z + B - 1) / B;
+    uint8_t *f = calloc((size_t)(nb[0] * nb[1] * nb[2]), 1);
+    assert_non_null(f);
+    uint64_t n = 0;
+    for (int64_t z = 0; z < Z; z++)
+        for (int64_t y = 0; y < Y; y++)
+            for (int64_t x = 0; x < X; x++) {
+                if (!occ[x + X * (y + Y * z)]) continue;
+                uint8_t *q = &f[x / B + nb[0] * (y / B + nb[1] * (z / B))];
+                n += *q == 0;
+                *q = 1;
+            }
+    if (count) *count = n;
+    return f;
+}
+
 /* splitmix64: small, seedable, the same everywhere. */
 static inline uint64_t rng_next(uint64_t *s)
 {

@@ -137,14 +137,10 @@ static void check_bricks_of(const ess_volume *vol, const ess_tf *tf, const uint8
     assert_non_null(mask);
     const int threads[3] = {1, 2, 3};
     for (int b = 0; b < nB; b++) {
-        const uint64_t B = Bs[b], nb[3] = {(dims[0] + B - 1) / B, (dims[1] + B - 1) / B, (dims[2] + B - 1) / B};
-        uint8_t *want = calloc(nb[0] * nb[1] * nb[2], 1), *flags = malloc(nb[0] * nb[1] * nb[2]);
-        assert_non_null(want);
+        const uint64_t B = Bs[b];
+        int64_t nb[3];
+        uint8_t *want = ref_brick_flags(vol, ref, (int64_t)B, nb, NULL), *flags = malloc(nb[0] * nb[1] * nb[2]);
         assert_non_null(flags);
-        for (uint64_t z = 0; z < dims[2]; z++)
-            for (uint64_t y = 0; y < dims[1]; y++)
-                for (uint64_t x = 0; x < dims[0]; x++)
-                    want[(z / B * nb[1] + y / B) * nb[0] + x / B] |= ref[(z * dims[1] + y) * dims[0] + x];
         for (int mode = 0; mode < 4; mode++) {
             omp_set_num_threads(threads[(b + mode) % 3]);
             uint64_t count = ~0ull;

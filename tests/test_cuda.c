@@ -115,8 +115,9 @@ static void test_device_out_of_range(void **state)
 
 /* ------------------------------------------------------------------------ */
 /* Occupancy: brute force (ref_occupancy of support.h, independent of the
- * production rule) and the OpenMP backend, every voxel type, linear and texture read paths. */
-/* path 0: the default (linear copy; packed kernel for uint8), 1: the
+ * production rule) and the OpenMP backend, every voxel type, linear and
+ * texture read paths.
+ * path 0: the default (linear copy; packed kernel for uint8), 1: the
  * generic kernel on the linear copy, 2: the generic kernel on the texture. */
 static void check_classify_case(const uint64_t dims[3], ess_voxel_type type, test_pattern pat, uint64_t seed,
                                 int nans, int path)
@@ -127,10 +128,9 @@ static void check_classify_case(const uint64_t dims[3], ess_voxel_type type, tes
     ess_volume vol;
     wrap_volume(buf, dims, type, &vol);
     uint64_t n = vol.voxels;
-    uint8_t *mg = malloc(n), *mc = malloc(n), *mb = malloc(n);
+    uint8_t *mg = malloc(n), *mc = malloc(n);
     assert_non_null(mg);
     assert_non_null(mc);
-    assert_non_null(mb);
     if (path == 1) setenv("ESSBENCH_CUDA_PACKED", "0", 1);
     if (path == 2) setenv("ESSBENCH_CUDA_LINEAR", "0", 1);
     for (int t = 0; t < 3; t++) {
@@ -150,15 +150,14 @@ static void check_classify_case(const uint64_t dims[3], ess_voxel_type type, tes
         assert_true(has_phase(&ph, "classify"));
         assert_int_equal(cpu->classify(cc, mc, &rc, NULL, &err), ESS_OK);
         uint64_t ob;
-        uint8_t *ref = ref_occupancy(&vol, &tf, &ob);
-        memcpy(mb, ref, n);
-        free(ref);
+        uint8_t *mb = ref_occupancy(&vol, &tf, &ob);
         assert_int_equal(rg.occupied_voxels, ob);
         assert_int_equal(rg.occupied_voxels, rc.occupied_voxels);
         assert_int_equal(rg.nonempty_bricks, rc.nonempty_bricks);
         assert_int_equal(rg.bricks, rc.bricks);
         assert_memory_equal(mg, mb, n);
         assert_memory_equal(mg, mc, n);
+        free(mb);
         /* Without a mask the counts are the same. */
         ess_classify_result r2;
         assert_int_equal(gpu->classify(cg, NULL, &r2, NULL, &err), ESS_OK);
@@ -172,7 +171,6 @@ static void check_classify_case(const uint64_t dims[3], ess_voxel_type type, tes
     unsetenv("ESSBENCH_CUDA_PACKED");
     free(mg);
     free(mc);
-    free(mb);
     ess_volume_close(&vol);
     free(buf);
 }

@@ -20,27 +20,13 @@
 /* ---- brute force: the non-empty bricks ------------------------------------ */
 
 /* Brick flags of edge B from the brute-force voxel occupancy (ref_occupancy
- * of support.h); returns the count of set flags. */
+ * and ref_brick_flags of support.h); returns the count of set flags. */
 static uint64_t ref_bricks(const ess_volume *vol, const ess_tf *tf, int64_t B, uint8_t **flags, int64_t nb[3])
 {
-    const int64_t X = (int64_t)vol->dims[0], Y = (int64_t)vol->dims[1], Z = (int64_t)vol->dims[2];
-    nb[0] = (X + B - 1) / B;
-    nb[1] = (Y + B - 1) / B;
-    nb[2] = (Z + B - 1) / B;
-    uint8_t *f = calloc((size_t)(nb[0] * nb[1] * nb[2]), 1);
-    assert_non_null(f);
     uint8_t *occ = ref_occupancy(vol, tf, NULL);
-    uint64_t count = 0;
-    for (int64_t z = 0; z < Z; z++)
-        for (int64_t y = 0; y < Y; y++)
-            for (int64_t x = 0; x < X; x++) {
-                if (!occ[x + X * (y + Y * z)]) continue;
-                uint8_t *q = &f[x / B + nb[0] * (y / B + nb[1] * (z / B))];
-                count += *q == 0;
-                *q = 1;
-            }
+    uint64_t count;
+    *flags = ref_brick_flags(vol, occ, B, nb, &count);
     free(occ);
-    *flags = f;
     return count;
 }
 

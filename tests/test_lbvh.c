@@ -14,7 +14,7 @@
 /* The sort is private to the plugin; its source is compiled in here. */
 #include "../src/backend_omp/radix_sort.c"
 
-/* The non-empty bricks of edge B, by a loop over each brick's voxels. */
+/* The non-empty bricks of edge B, from a voxel mask (ref_brick_flags). */
 typedef struct ref_bricks {
     int64_t nb[3];
     uint8_t *flag;
@@ -23,22 +23,8 @@ typedef struct ref_bricks {
 
 static ref_bricks ref_bricks_of(const ess_volume *vol, const uint8_t *m, int64_t B)
 {
-    const int64_t d[3] = {(int64_t)vol->dims[0], (int64_t)vol->dims[1], (int64_t)vol->dims[2]};
     ref_bricks r;
-    for (int a = 0; a < 3; a++) r.nb[a] = (d[a] + B - 1) / B;
-    r.flag = calloc((size_t)(r.nb[0] * r.nb[1] * r.nb[2]), 1);
-    assert_non_null(r.flag);
-    r.count = 0;
-    for (int64_t bz = 0; bz < r.nb[2]; bz++)
-        for (int64_t by = 0; by < r.nb[1]; by++)
-            for (int64_t bx = 0; bx < r.nb[0]; bx++) {
-                int any = 0;
-                for (int64_t z = bz * B; z < (bz + 1) * B && z < d[2]; z++)
-                    for (int64_t y = by * B; y < (by + 1) * B && y < d[1]; y++)
-                        for (int64_t x = bx * B; x < (bx + 1) * B && x < d[0]; x++) any |= m[x + d[0] * (y + d[1] * z)];
-                r.flag[bx + r.nb[0] * (by + r.nb[1] * bz)] = (uint8_t)any;
-                r.count += (uint64_t)any;
-            }
+    r.flag = ref_brick_flags(vol, m, B, r.nb, &r.count);
     return r;
 }
 

@@ -125,6 +125,7 @@ ess_status omp_grid_build(omp_ctx *c, uint32_t cell, ess_grid *g, ess_phases *ph
     ess_phases_add(ph, "ranges", omp_now_ms() - t0);
     return ESS_OK;
 }
+
 void omp_grid_remap(const omp_ctx *c, ess_grid *g)
 {
     const int64_t count = (int64_t)g->count;

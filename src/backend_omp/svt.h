@@ -52,7 +52,8 @@ typedef struct omp_svt {
 /* The classification pass ("classify" phase): each brick's occupancy from
  * its 34^3 halo by the walk of occupancy.h (the code of omp_classify too),
  * integer types through a table of the least visible maximum per minimum,
- * floats through ess_tf_range_visible. Fills slot, count, bits, total.
+ * floats through its counterpart over TF entries (occupancy_float.h). Fills
+ * slot, count, bits, total.
  * alpha_prefix: entries+1 running counts as in omp_ctx. */
 ess_status omp_svt_classify(const ess_volume *vol, const ess_tf_lut *lut, const uint32_t *alpha_prefix,
                             omp_svt *s, ess_error *err);

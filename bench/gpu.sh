@@ -112,6 +112,31 @@ in_list() {
     return 1
 }
 
+# (a) first: it is short, and every other figure is stated against it.
+dense_table=""
+if [ "$DENSE" = 1 ] && ! "$NVCC" -O3 -std=c++17 -Iinclude -gencode arch=compute_90,code=sm_90 \
+        bench/dense_march.cu "$BUILD/obj/core/orbit.o" -o "$BUILD/dense_march"; then
+    echo "DENSE gpu.sh: bench/dense_march.cu did not build; (a) skipped"
+    DENSE=0
+fi
+if [ "$DENSE" = 1 ]; then
+    dense_table="| volume | filter | mode | Gsamples/s | ms/frame | samples/frame |
+|---|---|---|---|---|---|"
+    for n in ${DENSE_SIZES:-512 1024}; do
+        for f in $FILTERS; do
+            for mode in sample tf0 tf0s; do
+                line=$("$BUILD/dense_march" "$n" "$SIZE" "$FRAMES" "$f" "${STEP:-0.5}" "$mode") || line="FAILED"
+                echo "DENSE $line" | tee -a "$WORK/dense_march.log"
+                row=$(echo "$line" | awk -v n="$n" -v f="$f" -v m="$mode" '{
+                    for (i = 1; i <= NF; i++) { if ($i == "Gsamples/s,") g = $(i-1); if ($i == "ms/frame") ms = $(i-1); if ($i == "samples/frame") s = $(i-1) }
+                    printf "| uint8 %s^3 (hash) | %s | %s | %s | %s | %s |", n, f, m, g, ms, s }')
+                dense_table="$dense_table
+$row"
+            done
+        done
+    done
+fi
+
 table="| data set | structure | built on | filter | ms/frame | fps | samples/frame | Gsamples/s | classify ms | build ms | build phases (ms) | nodes / cells | fps vs naive |
 |---|---|---|---|---|---|---|---|---|---|---|---|---|"
 cmds=""
@@ -128,9 +153,16 @@ for set in $SETS; do
             cmd=("$ESS" run --backend cuda ${bopt[@]+"${bopt[@]}"} --filter "$f" --volume "$vol" --tf "$tf"
                  --structure "$s" --size "$SIZE" --frames "$FRAMES" ${extra[@]+"${extra[@]}"} --stats "$js")
             echo "+ ${cmd[*]}"
-            "${cmd[@]}"
             cmds="$cmds
     ${cmd[*]}"
+            # A failed run is a row of the table, not the end of the benchmark.
+            if ! "${cmd[@]}"; then
+                row="| $name | $s | $bb | $f | FAILED (bench.log) | - | - | - | - | - | - | - | - |"
+                table="$table
+$row"
+                echo "ROW $row"
+                continue
+            fi
             ms=$($field "$js" ms_mean)
             fps=$($field "$js" fps_mean)
             spf=$($field "$js" samples_per_frame)
@@ -170,7 +202,10 @@ if [ -n "$LBVH_SETS" ]; then
             cmd=("$ESS" run --backend cuda --volume "$vol" --tf "$tf" --structure lbvh --size 64x64 --frames 1
                  --stats "$js")
             echo "+ CUDA_MODULE_LOADING=EAGER ${cmd[*]}"
-            CUDA_MODULE_LOADING=EAGER "${cmd[@]}"
+            if ! CUDA_MODULE_LOADING=EAGER "${cmd[@]}"; then
+                best=failed
+                break
+            fi
             [ "$r" = 1 ] && lbvh_cmds="$lbvh_cmds
     CUDA_MODULE_LOADING=EAGER ${cmd[*]}"
             dev=0
@@ -183,6 +218,12 @@ if [ -n "$LBVH_SETS" ]; then
                 bestdev=$dev
             fi
         done
+        if [ "$best" = failed ]; then
+            lbvh_table="$lbvh_table
+| $name | FAILED (bench.log) | - | - | - | - | - | - | - | - | - | - | - | - |"
+            echo "LBVH $name FAILED"
+            continue
+        fi
         row="| $name | $($field "$best" leaves) | $($field "$best" nodes) | $($field "$best" height) | $(printf %.3f "$bestdev")"
         for p in classify compact morton sort hierarchy boxes layout download; do
             v=$(phase_of "$best" "$p")
@@ -245,27 +286,6 @@ if [ -n "$KD_SETS" ]; then
                 kd_table="$kd_table
 $row"
                 echo "KD $row"
-            done
-        done
-    done
-fi
-
-dense_table=""
-if [ "$DENSE" = 1 ]; then
-    "$NVCC" -O3 -std=c++17 -Iinclude -gencode arch=compute_90,code=sm_90 bench/dense_march.cu \
-        "$BUILD/obj/core/orbit.o" -o "$BUILD/dense_march"
-    dense_table="| volume | filter | mode | Gsamples/s | ms/frame | samples/frame |
-|---|---|---|---|---|---|"
-    for n in ${DENSE_SIZES:-512 1024}; do
-        for f in $FILTERS; do
-            for mode in sample tf0 tf0s; do
-                line=$("$BUILD/dense_march" "$n" "$SIZE" "$FRAMES" "$f" "${STEP:-0.5}" "$mode")
-                echo "$line" | tee -a "$WORK/dense_march.log"
-                row=$(echo "$line" | awk -v n="$n" -v f="$f" -v m="$mode" '{
-                    for (i = 1; i <= NF; i++) { if ($i == "Gsamples/s,") g = $(i-1); if ($i == "ms/frame") ms = $(i-1); if ($i == "samples/frame") s = $(i-1) }
-                    printf "| uint8 %s^3 (hash) | %s | %s | %s | %s | %s |", n, f, m, g, ms, s }')
-                dense_table="$dense_table
-$row"
             done
         done
     done

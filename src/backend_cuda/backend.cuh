@@ -170,7 +170,7 @@ typedef struct ess_cuda_ctx {
     size_t image_cap;          /* pixels */
     unsigned long long *d_counters; /* 4 counters */
     uint32_t *d_maskbits;
-    size_t maskbits_cap;       /* words */
+    size_t maskbits_cap;       /* bytes (ess_cuda_reserve and kd_reserve both count bytes) */
 } ess_cuda_ctx;
 
 /* A failed CUDA call: the message names the call and what it was for, and an

@@ -104,18 +104,22 @@ static ess_status build_ranges(ess_cuda_ctx *c, uint32_t C, ess_phases *ph, ess_
         return ess_fail(err, ESS_E_BACKEND,
                         "cuda grid: %ux%ux%u cells exceed the launch grid (use a larger --cell)",
                         cells[0], cells[1], cells[2]);
+    /* Our grid in use is about to be rewritten (in place, or freed below):
+     * a render would read freed memory, or, where the cell count is the
+     * same for a different cell size (e.g. 10 voxels: C = 6 and C = 9 both
+     * give 2 cells), flags of the new cell size under the old one's DDA,
+     * skipping visible samples. It refuses until use_accel is called again
+     * (as after an LBVH rebuild). */
+    if (c->d_use_visible && c->d_use_visible == g->d_visible) {
+        c->d_use_visible = NULL;
+        c->use_stale = 1;
+    }
     if (!g->d_range || g->count != count) {
         /* The arrays are about to go: nothing may claim they still hold
          * ranges or flags (a failed cudaMalloc below would otherwise leave
-         * ranges_valid set with d_visible NULL and count 0), and a render
-         * of our grid in use would read freed memory, so it refuses until
-         * use_accel is called again (as after an LBVH rebuild). */
+         * ranges_valid set with d_visible NULL and count 0). */
         g->ranges_valid = 0;
         g->flags_valid = 0;
-        if (c->d_use_visible && c->d_use_visible == g->d_visible) {
-            c->d_use_visible = NULL;
-            c->use_stale = 1;
-        }
         if (g->d_range) cudaFree(g->d_range);
         if (g->d_visible) cudaFree(g->d_visible);
         g->d_range = NULL;

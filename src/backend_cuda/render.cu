@@ -307,7 +307,7 @@ ess_status ess_cuda_render(void *ctx, const ess_camera *cam, const ess_render_pa
     a.samples = c->d_counters + 3;
     if (c->use_stale)
         return ess_fail(err, ESS_E_INTERNAL,
-                        "cuda render: the tree in use was replaced by a later build; call use_accel again");
+                        "cuda render: the tree or grid in use was replaced by a later build; call use_accel again");
     const ess_structure_kind kind = c->use_kind;
     const bool big = c->use_stack > 64;
     int trav = TRAV_NAIVE;

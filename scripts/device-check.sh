@@ -16,7 +16,8 @@
 #
 # Environment: BENCH=0 skips the benchmark; TESTS=0 skips the tests,
 # TESTS=cuda runs only the GPU test binaries build/tests/test_cuda*
-# (each under TEST_TIMEOUT seconds, default 300); SETS, FILTERS, STRUCTS, FRAMES,
+# (each under TEST_TIMEOUT seconds, default 300), and with SANITIZE=1 once
+# more under compute-sanitizer (sanitize.log); SETS, FILTERS, STRUCTS, FRAMES,
 # SIZE, STEP, CELL, DENSE, DENSE_SIZES, TUNE pass to bench/gpu.sh.
 set -uo pipefail
 OUTDIR=${1:?usage: scripts/device-check.sh OUTDIR}
@@ -82,6 +83,30 @@ if [ "${TESTS:-1}" = cuda ]; then
         ESSBENCH_PLUGIN_PATH=$BUILD timeout "${TEST_TIMEOUT:-300}" "$t" || { e=$?; rc=1; echo "== $t: exit $e"; }
     done >"$OUTDIR/tests.log" 2>&1
     grep -E '^== |^\[  (FAILED|SKIPPED|PASSED) \]|case [0-9]' "$OUTDIR/tests.log" | head -60
+    # On a GPU machine a skipped GPU test is a driver or device problem, not
+    # a pass: say so, and fail (test_no_device is the one that skips where a
+    # device is there; cmocka's summary lines count, they name no test).
+    if grep -E '^\[  SKIPPED \] ' "$OUTDIR/tests.log" | grep -vE 'test_no_device|test\(s\)' | grep -q .; then
+        echo "device-check: GPU tests were skipped on this machine (tests.log)"
+        rc=1
+    fi
+    # SANITIZE=1: the GPU tests once more under compute-sanitizer (memcheck,
+    # then racecheck for the shared-memory kernels), when it is installed.
+    if [ "${SANITIZE:-0}" = 1 ]; then
+        san=$(command -v compute-sanitizer || ls /usr/local/cuda/bin/compute-sanitizer 2>/dev/null || true)
+        if [ -z "$san" ]; then
+            echo "device-check: SANITIZE=1 but no compute-sanitizer here"
+        else
+            for tool in memcheck racecheck; do
+                for t in "$BUILD"/tests/test_cuda*; do
+                    echo "== $tool $t"
+                    ESSBENCH_PLUGIN_PATH=$BUILD timeout "${TEST_TIMEOUT:-300}" "$san" --tool "$tool" \
+                        --error-exitcode 9 "$t" || { e=$?; rc=1; echo "== $tool $t: exit $e"; }
+                done
+            done >"$OUTDIR/sanitize.log" 2>&1
+            grep -E '^== |ERROR SUMMARY|RACECHECK SUMMARY|^=========  ' "$OUTDIR/sanitize.log" | head -60
+        fi
+    fi
 elif [ "${TESTS:-1}" != 0 ]; then
     # The whole suite (unit tests, then tests/cli), GPU tests enabled.
     BUILD=$BUILD ESSBENCH_PLUGIN_PATH=$BUILD tests/run.sh "${tests[@]}" >"$OUTDIR/tests.log" 2>&1 || rc=1

@@ -13,7 +13,8 @@
 #   (c) the LBVH build on the GPU (device phases, CUDA events) on N-body
 #       256^3..2048^3 and Menger 729^3, the best of LBVH_REPS runs;
 #   (d) k-d trees built on the GPU (--builder parallel and binned): build
-#       ms, nodes, height and fps of the tree, beside the LBVH's build.
+#       ms, nodes, height and fps of the tree, beside the LBVH's build;
+#   (e) image error against run time (bench/error.sh): filter, step, ERT.
 # Prints markdown tables and appends them (card, date, commands) to
 # OUTDIR/gpu-results.md, for bench/RESULTS.md; per-run stats under OUTDIR/work.
 #
@@ -30,7 +31,8 @@
 # menger729"; empty: skip (d)), KD_BUILDERS ("parallel binned"),
 # KD_BINNED_SETS (where the slow binned builder runs, "nbody256 nbody512"),
 # KD_STRUCTS ("kd-shallow kd-mls32 kd-mls128"), KD_REPS (3), KD_FRAMES (12),
-# TUNE (1: also A/B the renderer's knobs ESSBENCH_CUDA_BLOCK and
+# ERR (1: (e), bench/error.sh with BACKEND=cuda on ERR_SET, default the first
+# set, at ERR_SIZE, default 512x512), TUNE (1: also A/B the renderer's knobs ESSBENCH_CUDA_BLOCK and
 # ESSBENCH_CUDA_SMEM_TF on TUNE_SET, default the first set, 12 frames, for
 # TUNE_STRUCTS, default "naive grid"), DATA_DIR (out/bench-data).
 set -euo pipefail
@@ -183,6 +185,14 @@ $row"
         done
     done
 done
+
+# (e) Image error against run time (bench/error.sh): filter hw/sw, step and
+# ERT on the GPU against the CPU's naive render at step 0.25. Its table goes
+# to OUTDIR/error-results.md, beside gpu-results.md.
+if [ "${ERR:-1}" = 1 ]; then
+    BACKEND=cuda SET=${ERR_SET:-${SETS%% *}} SIZE=${ERR_SIZE:-512x512} BUILD=$BUILD DATA_DIR=$DATA \
+        bench/error.sh "$OUTDIR" | sed 's/^|/ERR |/' || echo "ERR bench/error.sh failed (bench.log)"
+fi
 
 # (c) The LBVH build on the GPU. Device ms: the sum of the event-timed
 # phases (classify .. layout), the best of LBVH_REPS runs; download (the

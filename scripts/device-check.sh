@@ -2,7 +2,8 @@
 # scripts/device-check.sh OUTDIR: the GPU machine's check. Builds everything
 # (CUDA=1), runs the whole test suite with the GPU tests enabled, then
 # bench/gpu.sh; logs go to OUTDIR (device.txt build.log tests.log bench.log
-# gpu-results.md, and work.tgz with the per-run stats).
+# gpu-results.md error-results.md, and work.tgz / work-error.tgz with the
+# per-run stats).
 #
 # That machine has nvcc but no Debian packages and no network: cmocka and
 # libpng come as .deb files carried in .carry/debs (made here with
@@ -117,5 +118,7 @@ if [ "${BENCH:-1}" != 0 ]; then
     BUILD=$BUILD bench/gpu.sh "$OUTDIR" >"$OUTDIR/bench.log" 2>&1 || { rc=1; echo "device-check: bench failed:"; tail -20 "$OUTDIR/bench.log"; }
     sed -n '/^| /p' "$OUTDIR/bench.log"
 fi
-[ -d "$OUTDIR/work" ] && tar -czf "$OUTDIR/work.tgz" -C "$OUTDIR" work && rm -rf "$OUTDIR/work"
+for w in work work-error; do
+    [ -d "$OUTDIR/$w" ] && tar -czf "$OUTDIR/$w.tgz" -C "$OUTDIR" "$w" && rm -rf "${OUTDIR:?}/$w"
+done
 exit $rc

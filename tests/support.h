@@ -168,6 +168,14 @@ static inline void *make_voxels(const uint64_t dims[3], ess_voxel_type type, tes
     return buf;
 }
 
+/* Sets the box [lo, hi) of a uint8 volume of dims voxels (x fastest) to v. */
+static inline void fill_box(uint8_t *buf, const uint64_t dims[3], const int lo[3], const int hi[3], uint8_t v)
+{
+    for (int z = lo[2]; z < hi[2]; z++)
+        for (int y = lo[1]; y < hi[1]; y++)
+            for (int x = lo[0]; x < hi[0]; x++) buf[x + dims[0] * (y + dims[1] * (uint64_t)z)] = v;
+}
+
 static inline void wrap_volume(void *buf, const uint64_t dims[3], ess_voxel_type type, ess_volume *vol)
 {
     const double sp[3] = {1.0, 1.0, 1.0};
@@ -228,16 +236,23 @@ static inline const ess_backend_v1 *load_backend(const char *name)
     return info.available ? be : NULL;
 }
 
-/* A backend context with the volume and TF loaded. */
-static inline void *open_ctx(const ess_backend_v1 *be, const ess_volume *vol, const ess_tf *tf, ess_filter filter)
+/* A backend context with the volume and TF loaded, on threads threads (0:
+ * the backend's default). */
+static inline void *open_ctx_threads(const ess_backend_v1 *be, const ess_volume *vol, const ess_tf *tf,
+                                     ess_filter filter, int threads)
 {
-    ess_backend_config cfg = {0, 0, filter, 1};
+    ess_backend_config cfg = {threads, 0, filter, 1};
     void *ctx = NULL;
     ess_error err;
     assert_int_equal(be->create(&cfg, &ctx, NULL, &err), ESS_OK);
     assert_int_equal(be->load_volume(ctx, vol, NULL, &err), ESS_OK);
     assert_int_equal(be->set_tf(ctx, tf, &err), ESS_OK);
     return ctx;
+}
+
+static inline void *open_ctx(const ess_backend_v1 *be, const ess_volume *vol, const ess_tf *tf, ess_filter filter)
+{
+    return open_ctx_threads(be, vol, tf, filter, 0);
 }
 
 /* Renders one view of what ctx's accel is; returns a malloc'd RGBA image. */

@@ -1,6 +1,6 @@
 /* The macro-cell grid: ranges and flags against brute force, and grid
  * images against naive images (the skipped samples were transparent). */
-#include "support.h"
+#include "render_check.h"
 
 #include "essbench/classify.h"
 
@@ -58,63 +58,52 @@ static void test_flags_brute_force(void **state)
     const uint32_t cells[] = {1, 4, 16, 5};
     for (size_t s = 0; s < 3; s++)
         for (size_t c = 0; c < 4; c++) {
-            void *buf = make_voxels(sizes[s], ESS_VOXEL_F32, (test_pattern)((s + c) % 4), 40 + s * 7 + c);
-            ess_volume vol;
-            wrap_volume(buf, sizes[s], ESS_VOXEL_F32, &vol);
-            ess_tf tf;
-            make_tf(0, 255, 77 + c, 1, &tf);
-            void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
+            scene sc;
+            scene_wrap(&sc, make_voxels(sizes[s], ESS_VOXEL_F32, (test_pattern)((s + c) % 4), 40 + s * 7 + c), sizes[s],
+                       ESS_VOXEL_F32);
+            make_tf(0, 255, 77 + c, 1, &sc.tf);
+            scene_start(&sc, be);
             ess_build_params bp = {.kind = ESS_STRUCT_GRID, .cell = cells[c]};
             ess_accel acc;
             ess_phases ph = {0};
             ess_error err;
-            assert_int_equal(be->build(ctx, &bp, &acc, &ph, &err), ESS_OK);
+            assert_int_equal(be->build(sc.ctx, &bp, &acc, &ph, &err), ESS_OK);
             assert_int_equal(acc.grid.cells[0], (sizes[s][0] + cells[c] - 1) / cells[c]);
-            check_flags(&vol, &tf, &acc.grid);
+            check_flags(&sc.vol, &sc.tf, &acc.grid);
             ess_accel_free(&acc);
-            be->destroy(ctx);
-            ess_tf_free(&tf);
-            ess_volume_close(&vol);
-            free(buf);
+            scene_close(&sc);
         }
 }
 
-/* Grid against naive on three volumes and six views each. */
+static void build_grid(const scene *s, uint32_t cell, ess_accel *grid)
+{
+    ess_build_params bp = {.kind = ESS_STRUCT_GRID, .cell = cell};
+    ess_error err;
+    assert_int_equal(s->be->build(s->ctx, &bp, grid, NULL, &err), ESS_OK);
+}
+
+/* Grid against naive on four volumes and the six 64x48 views of
+ * check_views each (axis-parallel, 90 and 45 degrees, an odd angle,
+ * elevations +-89). */
 static void test_grid_equals_naive(void **state)
 {
     (void)state;
-    const ess_backend_v1 *be = load_backend("omp");
     const struct { uint64_t dims[3]; test_pattern pat; ess_voxel_type type; uint32_t cell; } cases[] = {
         {{48, 40, 56}, PATTERN_BLOBS, ESS_VOXEL_U8, 16},
         {{27, 27, 27}, PATTERN_SPONGE, ESS_VOXEL_U8, 4},
         {{50, 50, 50}, PATTERN_SHELL, ESS_VOXEL_F32, 8},
         {{33, 20, 41}, PATTERN_NOISE, ESS_VOXEL_U16, 3},
     };
-    /* axis-parallel, 90 degrees, 45 degrees, an odd angle, elevations +-89 */
-    const struct { uint32_t frame, frames; double elev; } views[] = {
-        {0, 4, 0.0}, {1, 4, 0.0}, {1, 8, 0.0}, {5, 17, 20.0}, {0, 1, 89.0}, {3, 7, -89.0},
-    };
     for (size_t c = 0; c < sizeof cases / sizeof cases[0]; c++) {
-        void *buf = make_voxels(cases[c].dims, cases[c].type, cases[c].pat, 500 + c);
-        ess_volume vol;
-        wrap_volume(buf, cases[c].dims, cases[c].type, &vol);
-        ess_tf tf;
-        make_tf(vol.value_min, vol.value_max, 600 + c, 1, &tf);
-        void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
-        ess_build_params bp = {.kind = ESS_STRUCT_GRID, .cell = cases[c].cell};
+        scene s;
+        scene_random(&s, load_backend("omp"), cases[c].dims, cases[c].type, cases[c].pat, 500 + c, 600 + c);
         ess_accel grid;
-        ess_error err;
-        assert_int_equal(be->build(ctx, &bp, &grid, NULL, &err), ESS_OK);
-        for (size_t v = 0; v < sizeof views / sizeof views[0]; v++) {
-            char what[64];
-            snprintf(what, sizeof what, "grid case %zu view %zu", c, v);
-            expect_matches_naive(be, ctx, &vol, &grid, 64, 48, views[v].frame, views[v].frames, views[v].elev, what);
-        }
+        build_grid(&s, cases[c].cell, &grid);
+        char label[64];
+        snprintf(label, sizeof label, "grid case %zu", c);
+        expect_views_match_naive(s.be, s.ctx, &s.vol, &grid, 6, label);
         ess_accel_free(&grid);
-        be->destroy(ctx);
-        ess_tf_free(&tf);
-        ess_volume_close(&vol);
-        free(buf);
+        scene_close(&s);
     }
 }
 
@@ -122,39 +111,22 @@ static void test_grid_equals_naive(void **state)
 static void test_grid_skips(void **state)
 {
     (void)state;
-    const ess_backend_v1 *be = load_backend("omp");
     const uint64_t dims[3] = {64, 64, 64};
     uint8_t *buf = calloc(64 * 64 * 64, 1);
-    for (int z = 28; z < 36; z++)
-        for (int y = 28; y < 36; y++)
-            for (int x = 28; x < 36; x++) buf[x + 64 * (y + 64 * z)] = 200;
-    ess_volume vol;
-    wrap_volume(buf, dims, ESS_VOXEL_U8, &vol);
-    ess_tf_point pts[3] = {{0, {0, 0, 0, 0}}, {100, {1, 1, 1, 0}}, {255, {1, 1, 1, 0.5f}}};
-    ess_tf tf;
-    ess_error err;
-    assert_int_equal(ess_tf_bake(pts, 3, &tf, &err), ESS_OK);
-    void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
-    ess_build_params bp = {.kind = ESS_STRUCT_GRID, .cell = 8};
+    fill_box(buf, dims, (const int[3]){28, 28, 28}, (const int[3]){36, 36, 36}, 200);
+    const ess_tf_point pts[3] = {{0, {0, 0, 0, 0}}, {100, {1, 1, 1, 0}}, {255, {1, 1, 1, 0.5f}}};
+    scene s;
+    scene_points(&s, load_backend("omp"), buf, dims, ESS_VOXEL_U8, pts, 3);
     ess_accel grid;
-    assert_int_equal(be->build(ctx, &bp, &grid, NULL, &err), ESS_OK);
+    build_grid(&s, 8, &grid);
     /* voxels 28..35 plus halo 27..36 touch cells 3 and 4 of 8 on each axis */
     assert_int_equal(grid.grid.visible_count, 8);
-    uint64_t sn, sg;
-    assert_int_equal(be->use_accel(ctx, NULL, NULL, &err), ESS_OK);
-    float *a = render_view(be, ctx, &vol, 32, 32, 1, 8, 10.0, 0.5f, &sn);
-    assert_int_equal(be->use_accel(ctx, &grid, NULL, &err), ESS_OK);
-    float *b = render_view(be, ctx, &vol, 32, 32, 1, 8, 10.0, 0.5f, &sg);
-    assert_true(sg * 5 < sn);
-    img_diff d = diff_images(a, b, 32 * 32);
-    assert_true(d.identical == 1.0);
-    free(a);
-    free(b);
+    const check_view v = {1, 8, 32, 32, 10.0};
+    const naive_cmp r = against_naive(&s, &grid, &v, 0.5f);
+    assert_true(r.samples * 5 < r.naive);
+    assert_true(r.d.identical == 1.0);
     ess_accel_free(&grid);
-    be->destroy(ctx);
-    ess_tf_free(&tf);
-    ess_volume_close(&vol);
-    free(buf);
+    scene_close(&s);
 }
 
 /* One visible voxel at the last index of a cell: samples in the next cell
@@ -162,37 +134,19 @@ static void test_grid_skips(void **state)
 static void test_halo_matters(void **state)
 {
     (void)state;
-    const ess_backend_v1 *be = load_backend("omp");
     const uint64_t dims[3] = {16, 16, 16};
     uint8_t *buf = calloc(16 * 16 * 16, 1);
     buf[7 + 16 * (7 + 16 * 7)] = 255;
-    ess_volume vol;
-    wrap_volume(buf, dims, ESS_VOXEL_U8, &vol);
-    ess_tf_point pts[3] = {{0, {1, 1, 1, 0}}, {50, {1, 1, 1, 0}}, {255, {1, 1, 1, 1}}};
-    ess_tf tf;
-    ess_error err;
-    assert_int_equal(ess_tf_bake(pts, 3, &tf, &err), ESS_OK);
-    void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
-    ess_build_params bp = {.kind = ESS_STRUCT_GRID, .cell = 4};
+    const ess_tf_point pts[3] = {{0, {1, 1, 1, 0}}, {50, {1, 1, 1, 0}}, {255, {1, 1, 1, 1}}};
+    scene s;
+    scene_points(&s, load_backend("omp"), buf, dims, ESS_VOXEL_U8, pts, 3);
     ess_accel grid;
-    assert_int_equal(be->build(ctx, &bp, &grid, NULL, &err), ESS_OK);
+    build_grid(&s, 4, &grid);
     assert_int_equal(grid.grid.visible_count, 8); /* cell 1 and its neighbour 2 on each axis */
-    const uint32_t views[][2] = {{0, 4}, {1, 4}, {1, 8}, {3, 11}};
-    for (int v = 0; v < 4; v++) {
-        assert_int_equal(be->use_accel(ctx, NULL, NULL, &err), ESS_OK);
-        float *a = render_view(be, ctx, &vol, 32, 32, views[v][0], views[v][1], 0.0, 0.25f, NULL);
-        assert_int_equal(be->use_accel(ctx, &grid, NULL, &err), ESS_OK);
-        float *b = render_view(be, ctx, &vol, 32, 32, views[v][0], views[v][1], 0.0, 0.25f, NULL);
-        img_diff d = diff_images(a, b, 32 * 32);
-        assert_true(d.identical == 1.0);
-        free(a);
-        free(b);
-    }
+    const check_view views[] = {{0, 4, 32, 32, 0.0}, {1, 4, 32, 32, 0.0}, {1, 8, 32, 32, 0.0}, {3, 11, 32, 32, 0.0}};
+    for (int v = 0; v < 4; v++) assert_true(against_naive(&s, &grid, &views[v], 0.25f).d.identical == 1.0);
     ess_accel_free(&grid);
-    be->destroy(ctx);
-    ess_tf_free(&tf);
-    ess_volume_close(&vol);
-    free(buf);
+    scene_close(&s);
 }
 
 int main(void)

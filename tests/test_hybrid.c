@@ -5,7 +5,7 @@
  * against the kd-shallow tree of the same input, hybrid images against naive
  * images on OpenMP and CUDA, the grid skipping holes inside a shallow leaf,
  * validation in use_accel, the options and the stats of `run`. */
-#include "support.h"
+#include "render_check.h"
 
 #include <sys/stat.h>
 #include <unistd.h>
@@ -48,6 +48,12 @@ static void build(const ess_backend_v1 *be, void *ctx, const ess_build_params *b
     }
 }
 
+static void build_hybrid(const scene *s, uint32_t cell, ess_accel *acc)
+{
+    const ess_build_params bp = hybrid_params(cell);
+    build(s->be, s->ctx, &bp, acc);
+}
+
 /* The grid part: shape, no ranges, and every flag from the occupancy of the
  * voxels inside its cell (no halo of its own: the occupancy carries it). */
 static void check_cells(const ess_volume *vol, const uint8_t *occ, const ess_grid *g, uint32_t cell)
@@ -88,23 +94,26 @@ typedef struct vol_case {
     int tf_kind; /* 0 random with spikes, 1 visible everywhere, 2 invisible everywhere, 3 random + NaN holes */
 } vol_case;
 
-static void open_case(const vol_case *c, uint64_t seed, void **buf, ess_volume *vol, ess_tf *tf)
+/* The volume and TF of case c, on the OpenMP backend. */
+static void open_case(const vol_case *c, uint64_t seed, scene *s)
 {
-    *buf = make_voxels(c->dims, c->type, c->pat, seed);
+    void *buf = make_voxels(c->dims, c->type, c->pat, seed);
     if (c->tf_kind == 3) {
         assert_int_equal(c->type, ESS_VOXEL_F32);
         const uint64_t n = c->dims[0] * c->dims[1] * c->dims[2];
-        for (uint64_t i = 0; i < n; i += 11) ((float *)*buf)[i] = NAN;
+        for (uint64_t i = 0; i < n; i += 11) ((float *)buf)[i] = NAN;
     }
-    wrap_volume(*buf, c->dims, c->type, vol);
+    scene_wrap(s, buf, c->dims, c->type);
+    const ess_volume *vol = &s->vol;
     if (c->tf_kind == 0 || c->tf_kind == 3) {
-        make_tf(vol->value_min, vol->value_max + 1.0, seed + 3, 1, tf);
+        make_tf(vol->value_min, vol->value_max + 1.0, seed + 3, 1, &s->tf);
     } else {
         const float a = c->tf_kind == 1 ? 0.2f : 0.0f;
         ess_tf_point pts[2] = {{vol->value_min - 1.0, {1, 1, 1, a}}, {vol->value_max + 1.0, {1, 1, 1, a}}};
         ess_error err;
-        assert_int_equal(ess_tf_bake(pts, 2, tf, &err), ESS_OK);
+        assert_int_equal(ess_tf_bake(pts, 2, &s->tf, &err), ESS_OK);
     }
+    scene_start(s, load_backend("omp"));
 }
 
 /* Sizes around the 32^3 SVT bricks (partial bricks at the far faces, cells
@@ -121,37 +130,28 @@ static const vol_case cell_cases[] = {
 static void test_cells_brute_force(void **state)
 {
     (void)state;
-    const ess_backend_v1 *be = load_backend("omp");
-    assert_non_null(be);
     const uint32_t cells[] = {16, 1, 5, 13, 32, 48};
     for (size_t c = 0; c < sizeof cell_cases / sizeof cell_cases[0]; c++) {
-        void *buf;
-        ess_volume vol;
-        ess_tf tf;
-        open_case(&cell_cases[c], 900 + 13 * c, &buf, &vol, &tf);
-        void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
-        uint8_t *occ = ref_occupancy(&vol, &tf, NULL);
+        scene s;
+        open_case(&cell_cases[c], 900 + 13 * c, &s);
+        uint8_t *occ = ref_occupancy(&s.vol, &s.tf, NULL);
         uint64_t occupied = 0;
-        for (uint64_t i = 0; i < vol.voxels; i++) occupied += occ[i];
+        for (uint64_t i = 0; i < s.vol.voxels; i++) occupied += occ[i];
         /* the edge cases are what they claim to be */
-        if (cell_cases[c].tf_kind == 1) assert_int_equal(occupied, vol.voxels);
+        if (cell_cases[c].tf_kind == 1) assert_int_equal(occupied, s.vol.voxels);
         if (cell_cases[c].tf_kind == 2) assert_int_equal(occupied, 0);
-        if (cell_cases[c].tf_kind == 0) assert_true(occupied > 0 && occupied < vol.voxels);
+        if (cell_cases[c].tf_kind == 0) assert_true(occupied > 0 && occupied < s.vol.voxels);
         for (size_t k = 0; k < sizeof cells / sizeof cells[0]; k++) {
             /* the expensive small cells once per few cases */
             if (cells[k] == 1 && c % 3) continue;
-            ess_build_params bp = hybrid_params(cells[k]);
             ess_accel acc;
-            build(be, ctx, &bp, &acc);
-            check_cells(&vol, occ, &acc.grid, cells[k]);
+            build_hybrid(&s, cells[k], &acc);
+            check_cells(&s.vol, occ, &acc.grid, cells[k]);
             if (!occupied) assert_int_equal(acc.tree.count, 0);
             ess_accel_free(&acc);
         }
         free(occ);
-        be->destroy(ctx);
-        ess_tf_free(&tf);
-        ess_volume_close(&vol);
-        free(buf);
+        scene_close(&s);
     }
 }
 
@@ -176,7 +176,6 @@ static void assert_same_tree(const ess_hierarchy *a, const ess_hierarchy *b)
 static void test_tree_is_kd_shallow(void **state)
 {
     (void)state;
-    const ess_backend_v1 *be = load_backend("omp");
     const vol_case cases[] = {
         {{96, 80, 72}, PATTERN_BLOBS, ESS_VOXEL_U8, 0},  {{81, 81, 81}, PATTERN_SPONGE, ESS_VOXEL_U8, 0},
         {{64, 70, 60}, PATTERN_SHELL, ESS_VOXEL_F32, 0}, {{33, 20, 41}, PATTERN_NOISE, ESS_VOXEL_U16, 0},
@@ -185,20 +184,16 @@ static void test_tree_is_kd_shallow(void **state)
     };
     int split = 0;
     for (size_t c = 0; c < sizeof cases / sizeof cases[0]; c++) {
-        void *buf;
-        ess_volume vol;
-        ess_tf tf;
-        open_case(&cases[c], 40 + c, &buf, &vol, &tf);
-        void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
+        scene s;
+        open_case(&cases[c], 40 + c, &s);
         ess_build_params kp = kd_shallow_params();
         ess_accel kd;
-        build(be, ctx, &kp, &kd);
+        build(s.be, s.ctx, &kp, &kd);
         split += kd.tree.count > 1;
         const uint32_t cells[] = {16, 7};
         for (int k = 0; k < 2; k++) {
-            ess_build_params hp = hybrid_params(cells[k]);
             ess_accel hy;
-            build(be, ctx, &hp, &hy);
+            build_hybrid(&s, cells[k], &hy);
             assert_same_tree(&hy.tree, &kd.tree);
             ess_accel_free(&hy);
         }
@@ -207,16 +202,13 @@ static void test_tree_is_kd_shallow(void **state)
         kd32.halt = hy32.halt = ESS_HALT_DEEP;
         kd32.mls = hy32.mls = 32;
         ess_accel a, b;
-        build(be, ctx, &kd32, &a);
-        build(be, ctx, &hy32, &b);
+        build(s.be, s.ctx, &kd32, &a);
+        build(s.be, s.ctx, &hy32, &b);
         assert_same_tree(&b.tree, &a.tree);
         ess_accel_free(&a);
         ess_accel_free(&b);
         ess_accel_free(&kd);
-        be->destroy(ctx);
-        ess_tf_free(&tf);
-        ess_volume_close(&vol);
-        free(buf);
+        scene_close(&s);
     }
     /* trees worth comparing (the sponge's tunnels run through: one leaf) */
     assert_true(split >= 3);
@@ -225,11 +217,11 @@ static void test_tree_is_kd_shallow(void **state)
 /* ---- images ---------------------------------------------------------------- */
 
 /* Built on OpenMP, rendered by rbe: hybrid against naive of the same
- * renderer; on OpenMP also against kd-shallow, whose samples are a superset
- * (the hybrid marches only the visible cells of the same leaves). */
+ * renderer on the views of check_views; on OpenMP also against kd-shallow,
+ * whose samples are a superset (the hybrid marches only the visible cells of
+ * the same leaves). */
 static void compare_images(const ess_backend_v1 *rbe, const char *label)
 {
-    const ess_backend_v1 *omp = load_backend("omp");
     const struct { uint64_t dims[3]; test_pattern pat; ess_voxel_type type; uint32_t cell; } cases[] = {
         {{48, 40, 56}, PATTERN_BLOBS, ESS_VOXEL_U8, 16},
         {{32, 32, 32}, PATTERN_BLOBS, ESS_VOXEL_U8, 8}, /* 16x16 views put rays on integer planes */
@@ -238,64 +230,35 @@ static void compare_images(const ess_backend_v1 *rbe, const char *label)
         {{81, 81, 81}, PATTERN_SPONGE, ESS_VOXEL_U16, 16},
         {{33, 20, 41}, PATTERN_NOISE, ESS_VOXEL_U16, 5},
     };
-    /* axis-parallel, 90 and 45 degrees, an odd angle, elevations +-89 */
-    const struct { uint32_t frame, frames, w, h; double elev; } views[] = {
-        {0, 4, 64, 48, 0.0}, {1, 4, 64, 48, 0.0}, {1, 8, 64, 48, 0.0}, {5, 17, 64, 48, 20.0},
-        {0, 1, 64, 48, 89.0}, {3, 7, 64, 48, -89.0}, {0, 4, 16, 16, 0.0}, {2, 4, 16, 16, 0.0},
-    };
     for (size_t c = 0; c < sizeof cases / sizeof cases[0]; c++) {
-        void *buf = make_voxels(cases[c].dims, cases[c].type, cases[c].pat, 1700 + c);
-        ess_volume vol;
-        wrap_volume(buf, cases[c].dims, cases[c].type, &vol);
-        ess_tf tf;
-        make_tf(vol.value_min, vol.value_max, 1710 + c, 1, &tf);
-        void *bctx = open_ctx(omp, &vol, &tf, ESS_FILTER_SW);
-        void *rctx = rbe == omp ? bctx : open_ctx(rbe, &vol, &tf, ESS_FILTER_SW);
-        ess_build_params hp = hybrid_params(cases[c].cell), kp = kd_shallow_params();
+        scene s;
+        scene_random(&s, load_backend("omp"), cases[c].dims, cases[c].type, cases[c].pat, 1700 + c, 1710 + c);
+        void *rctx = scene_renderer(&s, rbe);
+        ess_build_params kp = kd_shallow_params();
         ess_accel hy, kd;
-        build(omp, bctx, &hp, &hy);
-        build(omp, bctx, &kp, &kd);
+        build_hybrid(&s, cases[c].cell, &hy);
+        build(s.be, s.ctx, &kp, &kd);
         assert_true(hy.grid.visible_count > 0);
-        for (size_t w = 0; w < sizeof views / sizeof views[0]; w++) {
-            const uint32_t W = views[w].w, H = views[w].h;
+        for (size_t w = 0; w < CHECK_VIEWS; w++) {
+            const check_view *v = &check_views[w];
             char what[96];
             snprintf(what, sizeof what, "%s: case %zu view %zu", label, c, w);
-            uint64_t sh = expect_matches_naive(rbe, rctx, &vol, &hy, W, H, views[w].frame, views[w].frames,
-                                               views[w].elev, what);
-            if (rbe == omp) {
-                uint64_t sk;
-                ess_error err;
-                assert_int_equal(rbe->use_accel(rctx, &kd, NULL, &err), ESS_OK);
-                float *kimg = render_view(rbe, rctx, &vol, W, H, views[w].frame, views[w].frames, views[w].elev, 0.5f, &sk);
-                assert_true(sh <= sk);
-                free(kimg);
+            uint64_t sh = expect_matches_naive(rbe, rctx, &s.vol, &hy, v->w, v->h, v->frame, v->frames, v->elev, what);
+            if (rbe == s.be) {
+                const shot k = render_with(&s, &kd, v, 0.5f);
+                assert_true(sh <= k.samples);
+                free(k.img);
             }
         }
         assert_int_equal(rbe->use_accel(rctx, NULL, NULL, &(ess_error){0}), ESS_OK);
         ess_accel_free(&hy);
         ess_accel_free(&kd);
-        if (rctx != bctx) rbe->destroy(rctx);
-        omp->destroy(bctx);
-        ess_tf_free(&tf);
-        ess_volume_close(&vol);
-        free(buf);
+        scene_close(&s);
     }
 }
 
-static void test_images_omp(void **state)
-{
-    (void)state;
-    compare_images(load_backend("omp"), "omp");
-}
-
-/* Built on the CPU, rendered by CUDA. */
-static void test_images_cuda(void **state)
-{
-    (void)state;
-    const ess_backend_v1 *cuda = load_backend("cuda");
-    if (!cuda) skip();
-    compare_images(cuda, "cuda");
-}
+/* test_images_cuda: built on the CPU, rendered by CUDA. */
+IMAGE_TESTS(compare_images)
 
 /* A closed hollow box, walls 3 voxels thick: every plane cuts it into two
  * halves whose tight boxes fill the node, so kd-shallow keeps the whole box
@@ -303,27 +266,18 @@ static void test_images_cuda(void **state)
 static void test_skips_holes_in_leaves(void **state)
 {
     (void)state;
-    const ess_backend_v1 *be = load_backend("omp");
     const uint64_t dims[3] = {96, 80, 72};
     uint8_t *buf = calloc(96 * 80 * 72, 1);
     assert_non_null(buf);
-    for (int z = 6; z < 66; z++)
-        for (int y = 8; y < 72; y++)
-            for (int x = 10; x < 86; x++) {
-                const int wall = x < 13 || x >= 83 || y < 11 || y >= 69 || z < 9 || z >= 63;
-                buf[x + 96 * (y + 80 * z)] = wall ? 200 : 0;
-            }
-    ess_volume vol;
-    wrap_volume(buf, dims, ESS_VOXEL_U8, &vol);
-    ess_tf_point pts[3] = {{0, {0, 0, 0, 0}}, {100, {1, 1, 1, 0}}, {255, {1, 0.5f, 0.2f, 0.05f}}};
-    ess_tf tf;
-    ess_error err;
-    assert_int_equal(ess_tf_bake(pts, 3, &tf, &err), ESS_OK);
-    void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
-    ess_build_params hp = hybrid_params(8), kp = kd_shallow_params();
+    fill_box(buf, dims, (const int[3]){10, 8, 6}, (const int[3]){86, 72, 66}, 200);
+    fill_box(buf, dims, (const int[3]){13, 11, 9}, (const int[3]){83, 69, 63}, 0);
+    const ess_tf_point pts[3] = {{0, {0, 0, 0, 0}}, {100, {1, 1, 1, 0}}, {255, {1, 0.5f, 0.2f, 0.05f}}};
+    scene s;
+    scene_points(&s, load_backend("omp"), buf, dims, ESS_VOXEL_U8, pts, 3);
+    ess_build_params kp = kd_shallow_params();
     ess_accel hy, kd;
-    build(be, ctx, &hp, &hy);
-    build(be, ctx, &kp, &kd);
+    build_hybrid(&s, 8, &hy);
+    build(s.be, s.ctx, &kp, &kd);
     /* one leaf: the walls plus their halo */
     assert_int_equal(kd.tree.count, 1);
     assert_same_tree(&hy.tree, &kd.tree);
@@ -333,64 +287,46 @@ static void test_skips_holes_in_leaves(void **state)
     for (int z = 2; z <= 6; z++)
         for (int y = 2; y <= 7; y++)
             for (int x = 2; x <= 9; x++) assert_int_equal(hy.grid.visible[x + 12 * (y + 10 * z)], 0);
-    const struct { uint32_t frame, frames; double elev; } views[] = {{0, 4, 0.0}, {1, 8, 0.0}, {3, 11, 30.0}};
+    const check_view views[] = {{0, 4, 48, 40, 0.0}, {1, 8, 48, 40, 0.0}, {3, 11, 48, 40, 30.0}};
     for (int v = 0; v < 3; v++) {
-        uint64_t sn, sk, sh;
-        assert_int_equal(be->use_accel(ctx, NULL, NULL, &err), ESS_OK);
-        float *a = render_view(be, ctx, &vol, 48, 40, views[v].frame, views[v].frames, views[v].elev, 0.5f, &sn);
-        assert_int_equal(be->use_accel(ctx, &kd, NULL, &err), ESS_OK);
-        float *b = render_view(be, ctx, &vol, 48, 40, views[v].frame, views[v].frames, views[v].elev, 0.5f, &sk);
-        assert_int_equal(be->use_accel(ctx, &hy, NULL, &err), ESS_OK);
-        float *c = render_view(be, ctx, &vol, 48, 40, views[v].frame, views[v].frames, views[v].elev, 0.5f, &sh);
+        const shot a = render_with(&s, NULL, &views[v], 0.5f);
+        const shot b = render_with(&s, &kd, &views[v], 0.5f);
+        const shot c = render_with(&s, &hy, &views[v], 0.5f);
         /* strictly fewer, and by a margin (about 37 % here: rays through the
          * walls only gain nothing, the others skip most of the hollow) */
-        assert_true(sh < sk);
-        assert_true(sh * 4 < sk * 3);
-        assert_true(sk < sn);
-        const img_diff dk = diff_images(a, b, 48 * 40), dh = diff_images(a, c, 48 * 40);
+        assert_true(c.samples < b.samples);
+        assert_true(c.samples * 4 < b.samples * 3);
+        assert_true(b.samples < a.samples);
+        const img_diff dk = diff_images(a.img, b.img, 48 * 40), dh = diff_images(a.img, c.img, 48 * 40);
         assert_true(dk.identical >= 0.9999 && dk.max_abs <= 1.0 / 255.0);
         assert_true(dh.identical >= 0.9999 && dh.max_abs <= 1.0 / 255.0);
-        free(a);
-        free(b);
-        free(c);
+        free(a.img);
+        free(b.img);
+        free(c.img);
     }
     ess_accel_free(&hy);
     ess_accel_free(&kd);
-    be->destroy(ctx);
-    ess_tf_free(&tf);
-    ess_volume_close(&vol);
-    free(buf);
+    scene_close(&s);
 }
 
 /* Nothing visible: an empty tree and no cell on; rendering takes no sample. */
 static void test_nothing_visible(void **state)
 {
     (void)state;
-    const ess_backend_v1 *be = load_backend("omp");
     const vol_case c = {{40, 33, 35}, PATTERN_BLOBS, ESS_VOXEL_U8, 2};
-    void *buf;
-    ess_volume vol;
-    ess_tf tf;
-    open_case(&c, 5, &buf, &vol, &tf);
-    void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
-    ess_build_params hp = hybrid_params(16);
+    scene s;
+    open_case(&c, 5, &s);
     ess_accel hy;
-    build(be, ctx, &hp, &hy);
+    build_hybrid(&s, 16, &hy);
     assert_int_equal(hy.tree.count, 0);
     assert_int_equal(hy.grid.visible_count, 0);
     assert_int_equal(hy.grid.count, 3 * 3 * 3);
-    ess_error err;
-    assert_int_equal(be->use_accel(ctx, &hy, NULL, &err), ESS_OK);
-    uint64_t samples = 1;
-    float *img = render_view(be, ctx, &vol, 32, 24, 1, 8, 10.0, 0.5f, &samples);
-    assert_int_equal(samples, 0);
-    for (size_t i = 0; i < 32 * 24 * 4; i++) assert_true(img[i] == 0.0f);
-    free(img);
+    const shot sh = render_with(&s, &hy, &(check_view){1, 8, 32, 24, 10.0}, 0.5f);
+    assert_int_equal(sh.samples, 0);
+    for (size_t i = 0; i < 32 * 24 * 4; i++) assert_true(sh.img[i] == 0.0f);
+    free(sh.img);
     ess_accel_free(&hy);
-    be->destroy(ctx);
-    ess_tf_free(&tf);
-    ess_volume_close(&vol);
-    free(buf);
+    scene_close(&s);
 }
 
 /* use_accel refuses a hybrid whose tree or grid does not fit the volume,
@@ -398,16 +334,13 @@ static void test_nothing_visible(void **state)
 static void test_validation(void **state)
 {
     (void)state;
-    const ess_backend_v1 *be = load_backend("omp");
     const vol_case c = {{40, 33, 35}, PATTERN_BLOBS, ESS_VOXEL_U8, 0};
-    void *buf;
-    ess_volume vol;
-    ess_tf tf;
-    open_case(&c, 6, &buf, &vol, &tf);
-    void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
-    ess_build_params hp = hybrid_params(8);
+    scene s;
+    open_case(&c, 6, &s);
+    const ess_backend_v1 *be = s.be;
+    void *ctx = s.ctx;
     ess_accel hy;
-    build(be, ctx, &hp, &hy);
+    build_hybrid(&s, 8, &hy);
     assert_true(hy.tree.count >= 1);
     ess_error err;
     assert_int_equal(be->use_accel(ctx, &hy, NULL, &err), ESS_OK);
@@ -440,10 +373,7 @@ static void test_validation(void **state)
     assert_null(none.tree.nodes);
     assert_int_equal(be->use_accel(ctx, NULL, NULL, &err), ESS_OK);
     ess_accel_free(&hy);
-    be->destroy(ctx);
-    ess_tf_free(&tf);
-    ess_volume_close(&vol);
-    free(buf);
+    scene_close(&s);
 }
 
 /* ---- options and the run command --------------------------------------------- */

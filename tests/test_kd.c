@@ -6,6 +6,7 @@
  * for any thread count, kd images against naive images, and the tree
  * statistics and dumps. */
 #include "kd_check.h"
+#include "render_check.h"
 
 #include <unistd.h>
 
@@ -65,18 +66,20 @@ typedef struct vol_case {
     int tf_kind; /* 0 random with spikes, 1 visible everywhere, 2 invisible everywhere */
 } vol_case;
 
-static void open_case(const vol_case *c, uint64_t seed, void **buf, ess_volume *vol, ess_tf *tf)
+/* The volume and TF of case c; a context on be unless be is NULL. */
+static void open_case(const vol_case *c, uint64_t seed, const ess_backend_v1 *be, scene *s)
 {
-    *buf = make_voxels(c->dims, c->type, c->pat, seed);
-    wrap_volume(*buf, c->dims, c->type, vol);
+    scene_wrap(s, make_voxels(c->dims, c->type, c->pat, seed), c->dims, c->type);
+    const ess_volume *vol = &s->vol;
     ess_error err;
     if (c->tf_kind == 0) {
-        make_tf(vol->value_min, vol->value_max + 1.0, seed + 3, 1, tf);
+        make_tf(vol->value_min, vol->value_max + 1.0, seed + 3, 1, &s->tf);
     } else {
         float a = c->tf_kind == 1 ? 0.2f : 0.0f;
         ess_tf_point pts[2] = {{vol->value_min - 1.0, {1, 1, 1, a}}, {vol->value_max + 1.0, {1, 1, 1, a}}};
-        assert_int_equal(ess_tf_bake(pts, 2, tf, &err), ESS_OK);
+        assert_int_equal(ess_tf_bake(pts, 2, &s->tf, &err), ESS_OK);
     }
+    if (be) scene_start(s, be);
 }
 
 static const vol_case tree_cases[] = {
@@ -92,24 +95,18 @@ static void test_trees_against_reference(void **state)
     const ess_backend_v1 *be = load_backend("omp");
     assert_non_null(be);
     for (size_t c = 0; c < sizeof tree_cases / sizeof tree_cases[0]; c++) {
-        void *buf;
-        ess_volume vol;
-        ess_tf tf;
-        open_case(&tree_cases[c], 300 + 7 * c, &buf, &vol, &tf);
-        void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
+        scene s;
+        open_case(&tree_cases[c], 300 + 7 * c, be, &s);
         occ o;
-        get_occ(be, ctx, &vol, &o);
+        get_occ(be, s.ctx, &s.vol, &o);
         for (size_t v = 0; v < sizeof variants / sizeof variants[0]; v++) {
             ess_accel acc;
-            build_tree(be, ctx, &variants[v], &acc);
+            build_tree(be, s.ctx, &variants[v], &acc);
             check_tree(&acc.tree, &o, &variants[v]);
             ess_accel_free(&acc);
         }
         free(o.m);
-        be->destroy(ctx);
-        ess_tf_free(&tf);
-        ess_volume_close(&vol);
-        free(buf);
+        scene_close(&s);
     }
 }
 
@@ -124,26 +121,18 @@ static void test_variants_differ(void **state)
     ess_tf_point pts[3] = {{0, {0, 0, 0, 0}}, {100, {1, 1, 1, 0}}, {255, {1, 1, 1, 0.5f}}};
     ess_tf tf;
     assert_int_equal(ess_tf_bake(pts, 3, &tf, &err), ESS_OK);
-    for (int scene = 0; scene < 2; scene++) {
+    for (int hollow = 0; hollow < 2; hollow++) {
         const uint64_t dims[3] = {96, 80, 72};
-        uint8_t *buf;
-        if (scene == 0) {
-            buf = calloc(96 * 80 * 72, 1);
+        uint8_t *buf = calloc(96 * 80 * 72, 1);
+        if (!hollow) {
+            /* boxes as x0, y0, z0, x1, y1, z1 */
             const int boxes[][6] = {{5, 5, 5, 20, 18, 15}, {60, 50, 40, 90, 75, 70}, {10, 60, 50, 30, 70, 60},
                                     {2, 40, 30, 94, 44, 34}};
-            for (int b = 0; b < 4; b++)
-                for (int z = boxes[b][2]; z < boxes[b][5]; z++)
-                    for (int y = boxes[b][1]; y < boxes[b][4]; y++)
-                        for (int x = boxes[b][0]; x < boxes[b][3]; x++) buf[x + 96 * (y + 80 * z)] = 200;
+            for (int b = 0; b < 4; b++) fill_box(buf, dims, &boxes[b][0], &boxes[b][3], 200);
         } else {
             /* a closed hollow box, walls 3 voxels thick */
-            buf = calloc(96 * 80 * 72, 1);
-            for (int z = 6; z < 66; z++)
-                for (int y = 8; y < 72; y++)
-                    for (int x = 10; x < 86; x++) {
-                        int wall = x < 13 || x >= 83 || y < 11 || y >= 69 || z < 9 || z >= 63;
-                        buf[x + 96 * (y + 80 * z)] = wall ? 200 : 0;
-                    }
+            fill_box(buf, dims, (const int[3]){10, 8, 6}, (const int[3]){86, 72, 66}, 200);
+            fill_box(buf, dims, (const int[3]){13, 11, 9}, (const int[3]){83, 69, 63}, 0);
         }
         ess_volume vol;
         wrap_volume(buf, dims, ESS_VOXEL_U8, &vol);
@@ -157,7 +146,7 @@ static void test_variants_differ(void **state)
             ess_tree_stats ts;
             assert_int_equal(ess_tree_stats_compute(&acc.tree, o.count, &ts, &err), ESS_OK);
             const uint64_t root = vol3(acc.tree.nodes[0].lo, acc.tree.nodes[0].hi);
-            if (scene == 0) {
+            if (!hollow) {
                 /* the boxes are found: far less leaf volume than the root's */
                 assert_true(ts.leaf_voxels * 2 < root);
                 assert_true(ts.leaves >= 4);
@@ -189,10 +178,8 @@ static void test_deterministic(void **state)
     (void)state;
     const ess_backend_v1 *be = load_backend("omp");
     const vol_case c = {{170, 150, 176}, PATTERN_BLOBS, ESS_VOXEL_U8, 0};
-    void *buf;
-    ess_volume vol;
-    ess_tf tf;
-    open_case(&c, 77, &buf, &vol, &tf);
+    scene s; /* no context of its own: one per run, of 1 or 2 threads */
+    open_case(&c, 77, NULL, &s);
     const variant *vs[2] = {&variants[1], &variants[0]};
     for (int v = 0; v < 2; v++) {
         ess_hierarchy ref = {NULL, 0};
@@ -201,8 +188,8 @@ static void test_deterministic(void **state)
             void *ctx = NULL;
             ess_error err;
             assert_int_equal(be->create(&cfg, &ctx, NULL, &err), ESS_OK);
-            assert_int_equal(be->load_volume(ctx, &vol, NULL, &err), ESS_OK);
-            assert_int_equal(be->set_tf(ctx, &tf, &err), ESS_OK);
+            assert_int_equal(be->load_volume(ctx, &s.vol, NULL, &err), ESS_OK);
+            assert_int_equal(be->set_tf(ctx, &s.tf, &err), ESS_OK);
             ess_accel acc;
             build_tree(be, ctx, vs[v], &acc);
             be->destroy(ctx);
@@ -217,16 +204,15 @@ static void test_deterministic(void **state)
         }
         ess_hierarchy_free(&ref);
     }
-    ess_tf_free(&tf);
-    ess_volume_close(&vol);
-    free(buf);
+    scene_close(&s);
 }
 
 /* ---- images ---------------------------------------------------------------- */
 
+/* Built on OpenMP, rendered by rbe: three variants against naive on the
+ * views of check_views. */
 static void compare_images(const ess_backend_v1 *rbe, const char *label)
 {
-    const ess_backend_v1 *omp = load_backend("omp");
     const struct { uint64_t dims[3]; test_pattern pat; ess_voxel_type type; } cases[] = {
         {{48, 40, 56}, PATTERN_BLOBS, ESS_VOXEL_U8},
         {{32, 32, 32}, PATTERN_BLOBS, ESS_VOXEL_U8}, /* 16x16 views put rays on integer planes */
@@ -234,91 +220,48 @@ static void compare_images(const ess_backend_v1 *rbe, const char *label)
         {{54, 27, 40}, PATTERN_SPONGE, ESS_VOXEL_U8},
         {{33, 20, 41}, PATTERN_NOISE, ESS_VOXEL_U16},
     };
-    const struct { uint32_t frame, frames, w, h; double elev; } views[] = {
-        {0, 4, 64, 48, 0.0}, {1, 4, 64, 48, 0.0}, {1, 8, 64, 48, 0.0}, {5, 17, 64, 48, 20.0},
-        {0, 1, 64, 48, 89.0}, {3, 7, 64, 48, -89.0}, {0, 4, 16, 16, 0.0}, {2, 4, 16, 16, 0.0},
-    };
     for (size_t c = 0; c < sizeof cases / sizeof cases[0]; c++) {
-        void *buf = make_voxels(cases[c].dims, cases[c].type, cases[c].pat, 700 + c);
-        ess_volume vol;
-        wrap_volume(buf, cases[c].dims, cases[c].type, &vol);
-        ess_tf tf;
-        make_tf(vol.value_min, vol.value_max, 710 + c, 1, &tf);
-        void *bctx = open_ctx(omp, &vol, &tf, ESS_FILTER_SW);
-        void *rctx = rbe == omp ? bctx : open_ctx(rbe, &vol, &tf, ESS_FILTER_SW);
+        scene s;
+        scene_random(&s, load_backend("omp"), cases[c].dims, cases[c].type, cases[c].pat, 700 + c, 710 + c);
+        void *rctx = scene_renderer(&s, rbe);
         for (size_t v = 0; v < 3; v++) {
             ess_accel acc;
-            build_tree(omp, bctx, &variants[v], &acc);
-            for (size_t w = 0; w < sizeof views / sizeof views[0]; w++) {
-                char what[96];
-                snprintf(what, sizeof what, "%s: case %zu %s view %zu", label, c, variants[v].name, w);
-                expect_matches_naive(rbe, rctx, &vol, &acc, views[w].w, views[w].h, views[w].frame, views[w].frames,
-                                     views[w].elev, what);
-            }
-            assert_int_equal(rbe->use_accel(rctx, NULL, NULL, &(ess_error){0}), ESS_OK);
+            build_tree(s.be, s.ctx, &variants[v], &acc);
+            char what[96];
+            snprintf(what, sizeof what, "%s: case %zu %s", label, c, variants[v].name);
+            expect_views_match_naive(rbe, rctx, &s.vol, &acc, CHECK_VIEWS, what);
             ess_accel_free(&acc);
         }
-        if (rctx != bctx) rbe->destroy(rctx);
-        omp->destroy(bctx);
-        ess_tf_free(&tf);
-        ess_volume_close(&vol);
-        free(buf);
+        scene_close(&s);
     }
 }
 
-static void test_images_omp(void **state)
-{
-    (void)state;
-    compare_images(load_backend("omp"), "omp");
-}
-
-/* Built on the CPU, rendered by CUDA (the paper's "CPU" columns). */
-static void test_images_cuda(void **state)
-{
-    (void)state;
-    const ess_backend_v1 *cuda = load_backend("cuda");
-    if (!cuda) skip();
-    compare_images(cuda, "cuda");
-}
+/* test_images_cuda: built on the CPU, rendered by CUDA (the paper's "CPU"
+ * columns). */
+IMAGE_TESTS(compare_images)
 
 /* A sparse volume: the tree must actually skip. */
 static void test_tree_skips(void **state)
 {
     (void)state;
-    const ess_backend_v1 *be = load_backend("omp");
     const uint64_t dims[3] = {64, 64, 64};
     uint8_t *buf = calloc(64 * 64 * 64, 1);
-    for (int z = 10; z < 20; z++)
-        for (int y = 40; y < 50; y++)
-            for (int x = 28; x < 36; x++) buf[x + 64 * (y + 64 * z)] = 200;
-    ess_volume vol;
-    wrap_volume(buf, dims, ESS_VOXEL_U8, &vol);
-    ess_tf_point pts[3] = {{0, {0, 0, 0, 0}}, {100, {1, 1, 1, 0}}, {255, {1, 1, 1, 0.5f}}};
-    ess_tf tf;
-    ess_error err;
-    assert_int_equal(ess_tf_bake(pts, 3, &tf, &err), ESS_OK);
-    void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
+    fill_box(buf, dims, (const int[3]){28, 40, 10}, (const int[3]){36, 50, 20}, 200);
+    const ess_tf_point pts[3] = {{0, {0, 0, 0, 0}}, {100, {1, 1, 1, 0}}, {255, {1, 1, 1, 0.5f}}};
+    scene s;
+    scene_points(&s, load_backend("omp"), buf, dims, ESS_VOXEL_U8, pts, 3);
     ess_accel acc;
-    build_tree(be, ctx, &variants[1], &acc);
+    build_tree(s.be, s.ctx, &variants[1], &acc);
     /* one cube plus its one-voxel halo: a root leaf of exactly that box */
     assert_int_equal(acc.tree.count, 1);
     const int32_t lo[3] = {27, 39, 9}, hi[3] = {37, 51, 21};
     assert_true(same_box(acc.tree.nodes[0].lo, acc.tree.nodes[0].hi, lo, hi));
-    uint64_t sn, sk;
-    assert_int_equal(be->use_accel(ctx, NULL, NULL, &err), ESS_OK);
-    float *a = render_view(be, ctx, &vol, 32, 32, 1, 8, 10.0, 0.5f, &sn);
-    assert_int_equal(be->use_accel(ctx, &acc, NULL, &err), ESS_OK);
-    float *b = render_view(be, ctx, &vol, 32, 32, 1, 8, 10.0, 0.5f, &sk);
-    assert_true(sk * 10 < sn);
-    img_diff d = diff_images(a, b, 32 * 32);
-    assert_true(d.identical == 1.0);
-    free(a);
-    free(b);
+    const check_view v = {1, 8, 32, 32, 10.0};
+    const naive_cmp r = against_naive(&s, &acc, &v, 0.5f);
+    assert_true(r.samples * 10 < r.naive);
+    assert_true(r.d.identical == 1.0);
     ess_accel_free(&acc);
-    be->destroy(ctx);
-    ess_tf_free(&tf);
-    ess_volume_close(&vol);
-    free(buf);
+    scene_close(&s);
 }
 
 /* ---- dumps and options -------------------------------------------------------- */
@@ -333,20 +276,16 @@ static char *tmp_path(const char *ext)
 static void test_dumps(void **state)
 {
     (void)state;
-    const ess_backend_v1 *be = load_backend("omp");
-    void *buf;
-    ess_volume vol;
-    ess_tf tf;
-    open_case(&tree_cases[0], 300, &buf, &vol, &tf);
-    void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
+    scene s;
+    open_case(&tree_cases[0], 300, load_backend("omp"), &s);
     ess_accel acc;
-    build_tree(be, ctx, &variants[1], &acc);
+    build_tree(s.be, s.ctx, &variants[1], &acc);
     const ess_hierarchy *h = &acc.tree;
     assert_true(h->count > 3);
     ess_error err;
     /* CSV: the header, one row per node, parents first, the root's parent -1 */
     const char *csv = tmp_path(".csv");
-    assert_int_equal(ess_tree_dump(csv, h, vol.spacing, NULL, NULL, &err), ESS_OK);
+    assert_int_equal(ess_tree_dump(csv, h, s.vol.spacing, NULL, NULL, &err), ESS_OK);
     FILE *f = fopen(csv, "r");
     assert_non_null(f);
     char line[512];
@@ -417,10 +356,7 @@ static void test_dumps(void **state)
     }
     unlink(obj);
     ess_accel_free(&acc);
-    be->destroy(ctx);
-    ess_tf_free(&tf);
-    ess_volume_close(&vol);
-    free(buf);
+    scene_close(&s);
 }
 
 /* The leaf edges land where the camera sees the box's corners. */

@@ -7,7 +7,7 @@
  * their children, 2L-1 nodes, the empty and one-brick trees, the same tree
  * for any thread count, the radix sort against qsort, and lbvh images
  * against naive images on OpenMP and (when present) CUDA. */
-#include "support.h"
+#include "render_check.h"
 
 #include "essbench/classify.h"
 
@@ -108,17 +108,6 @@ static void build_lbvh(const ess_backend_v1 *be, void *ctx, uint32_t brick, cons
     assert_int_equal(st, ESS_OK);
 }
 
-static void *open_threads(const ess_backend_v1 *be, const ess_volume *vol, const ess_tf *tf, int threads)
-{
-    ess_backend_config cfg = {threads, 0, ESS_FILTER_SW, 1};
-    void *ctx = NULL;
-    ess_error err;
-    assert_int_equal(be->create(&cfg, &ctx, NULL, &err), ESS_OK);
-    assert_int_equal(be->load_volume(ctx, vol, NULL, &err), ESS_OK);
-    assert_int_equal(be->set_tf(ctx, tf, &err), ESS_OK);
-    return ctx;
-}
-
 /* Every property of the tree against the reference bricks. */
 static void check_tree(const ess_hierarchy *h, const ess_volume *vol, int32_t B, const ref_bricks *r)
 {
@@ -169,32 +158,26 @@ static void check_tree(const ess_hierarchy *h, const ess_volume *vol, int32_t B,
 static void check_case(const uint64_t dims[3], ess_voxel_type type, test_pattern pat, uint64_t seed, int nan_holes,
                        const uint32_t *bricks, int nbricks)
 {
-    const ess_backend_v1 *be = load_backend("omp");
-    assert_non_null(be);
     void *buf = make_voxels(dims, type, pat, seed);
     const uint64_t n = dims[0] * dims[1] * dims[2];
     if (nan_holes && type == ESS_VOXEL_F32)
         for (uint64_t i = 0; i < n; i += 7) ((float *)buf)[i] = (i % 21 == 0) ? INFINITY : NAN;
-    ess_volume vol;
-    wrap_volume(buf, dims, type, &vol);
-    ess_tf tf;
-    double lo = vol.value_min, hi = vol.value_max > vol.value_min ? vol.value_max : vol.value_min + 1;
-    make_tf(lo, hi, seed * 17 + 3, 1, &tf);
-    void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
-    uint8_t *mask = ref_occupancy(&vol, &tf, NULL);
+    scene s;
+    scene_wrap(&s, buf, dims, type);
+    double lo = s.vol.value_min, hi = s.vol.value_max > s.vol.value_min ? s.vol.value_max : s.vol.value_min + 1;
+    make_tf(lo, hi, seed * 17 + 3, 1, &s.tf);
+    scene_start(&s, load_backend("omp"));
+    uint8_t *mask = ref_occupancy(&s.vol, &s.tf, NULL);
     for (int b = 0; b < nbricks; b++) {
-        ref_bricks r = ref_bricks_of(&vol, mask, bricks[b]);
+        ref_bricks r = ref_bricks_of(&s.vol, mask, bricks[b]);
         ess_accel acc;
-        build_lbvh(be, ctx, bricks[b], &vol, &acc);
-        check_tree(&acc.tree, &vol, (int32_t)bricks[b], &r);
+        build_lbvh(s.be, s.ctx, bricks[b], &s.vol, &acc);
+        check_tree(&acc.tree, &s.vol, (int32_t)bricks[b], &r);
         ess_accel_free(&acc);
         free(r.flag);
     }
     free(mask);
-    be->destroy(ctx);
-    ess_tf_free(&tf);
-    ess_volume_close(&vol);
-    free(buf);
+    scene_close(&s);
 }
 
 /* ---- tests --------------------------------------------------------------- */
@@ -268,51 +251,37 @@ static void test_wide_codes(void **state)
 static void test_empty_volume(void **state)
 {
     (void)state;
-    const ess_backend_v1 *be = load_backend("omp");
     const uint64_t d[3] = {30, 20, 25};
-    void *buf = make_voxels(d, ESS_VOXEL_U8, PATTERN_BLOBS, 31);
-    ess_volume vol;
-    wrap_volume(buf, d, ESS_VOXEL_U8, &vol);
-    ess_tf_point pts[2] = {{0, {1, 1, 1, 0}}, {255, {1, 1, 1, 0}}};
-    ess_tf tf;
-    ess_error err;
-    assert_int_equal(ess_tf_bake(pts, 2, &tf, &err), ESS_OK);
-    void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
+    const ess_tf_point pts[2] = {{0, {1, 1, 1, 0}}, {255, {1, 1, 1, 0}}};
+    scene s;
+    scene_points(&s, load_backend("omp"), make_voxels(d, ESS_VOXEL_U8, PATTERN_BLOBS, 31), d, ESS_VOXEL_U8, pts, 2);
     ess_accel acc;
-    build_lbvh(be, ctx, 8, &vol, &acc);
+    build_lbvh(s.be, s.ctx, 8, &s.vol, &acc);
     assert_int_equal(acc.tree.count, 0);
-    assert_int_equal(be->use_accel(ctx, &acc, NULL, &err), ESS_OK);
-    uint64_t samples;
-    float *img = render_view(be, ctx, &vol, 24, 16, 1, 4, 10.0, 0.5f, &samples);
-    for (size_t i = 0; i < 24 * 16 * 4; i++) assert_true(img[i] == 0.0f);
-    assert_int_equal(samples, 0);
-    free(img);
-    assert_int_equal(be->use_accel(ctx, NULL, NULL, &err), ESS_OK);
+    const shot sh = render_with(&s, &acc, &(check_view){1, 4, 24, 16, 10.0}, 0.5f);
+    for (size_t i = 0; i < 24 * 16 * 4; i++) assert_true(sh.img[i] == 0.0f);
+    assert_int_equal(sh.samples, 0);
+    free(sh.img);
+    ess_error err;
+    assert_int_equal(s.be->use_accel(s.ctx, NULL, NULL, &err), ESS_OK);
     ess_accel_free(&acc);
-    be->destroy(ctx);
-    ess_tf_free(&tf);
-    ess_volume_close(&vol);
-    free(buf);
+    scene_close(&s);
 }
 
 static void test_single_brick(void **state)
 {
     (void)state;
-    const ess_backend_v1 *be = load_backend("omp");
-    ess_tf_point pts[4] = {{0, {0, 0, 0, 0}}, {100, {1, 1, 1, 0}}, {150, {1, 0.5f, 0.2f, 0.5f}}, {255, {1, 1, 1, 0.5f}}};
-    ess_tf tf;
-    ess_error err;
-    assert_int_equal(ess_tf_bake(pts, 4, &tf, &err), ESS_OK);
+    const ess_tf_point pts[4] = {{0, {0, 0, 0, 0}}, {100, {1, 1, 1, 0}}, {150, {1, 0.5f, 0.2f, 0.5f}},
+                                 {255, {1, 1, 1, 0.5f}}};
     /* one bright voxel in the middle of brick (1,1,1): its neighbours' regions
      * are occupied too, all inside that brick */
     const uint64_t d[3] = {32, 32, 32};
     uint8_t *buf = calloc(32 * 32 * 32, 1);
     buf[12 + 32 * (12 + 32 * 12)] = 200;
-    ess_volume vol;
-    wrap_volume(buf, d, ESS_VOXEL_U8, &vol);
-    void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
+    scene s; /* buf stays the volume's voxels: the rebuilds below see its edits */
+    scene_points(&s, load_backend("omp"), buf, d, ESS_VOXEL_U8, pts, 4);
     ess_accel acc;
-    build_lbvh(be, ctx, 8, &vol, &acc);
+    build_lbvh(s.be, s.ctx, 8, &s.vol, &acc);
     assert_int_equal(acc.tree.count, 1);
     const ess_node *n = &acc.tree.nodes[0];
     for (int a = 0; a < 3; a++) {
@@ -323,7 +292,7 @@ static void test_single_brick(void **state)
     assert_int_equal(n->parent, UINT32_MAX);
     ess_accel_free(&acc);
     /* a brick larger than the volume: one leaf, the volume box */
-    build_lbvh(be, ctx, 64, &vol, &acc);
+    build_lbvh(s.be, s.ctx, 64, &s.vol, &acc);
     assert_int_equal(acc.tree.count, 1);
     for (int a = 0; a < 3; a++) {
         assert_int_equal(acc.tree.nodes[0].lo[a], 0);
@@ -333,13 +302,10 @@ static void test_single_brick(void **state)
     /* at a brick corner the halo reaches 8 bricks: 15 nodes */
     buf[12 + 32 * (12 + 32 * 12)] = 0;
     buf[16 + 32 * (16 + 32 * 16)] = 200;
-    build_lbvh(be, ctx, 8, &vol, &acc);
+    build_lbvh(s.be, s.ctx, 8, &s.vol, &acc);
     assert_int_equal(acc.tree.count, 15);
     ess_accel_free(&acc);
-    be->destroy(ctx);
-    ess_tf_free(&tf);
-    ess_volume_close(&vol);
-    free(buf);
+    scene_close(&s);
 }
 
 /* Thousands of leaves (every parallel step runs on several threads): the
@@ -349,18 +315,16 @@ static void test_threads_same_tree(void **state)
     (void)state;
     const ess_backend_v1 *be = load_backend("omp");
     const uint64_t d[3] = {64, 60, 56};
-    void *buf = make_voxels(d, ESS_VOXEL_U8, PATTERN_NOISE, 41);
-    ess_volume vol;
-    wrap_volume(buf, d, ESS_VOXEL_U8, &vol);
-    ess_tf tf;
-    make_tf(vol.value_min, vol.value_max, 42, 1, &tf);
+    scene s; /* no context of its own: one per thread count */
+    scene_wrap(&s, make_voxels(d, ESS_VOXEL_U8, PATTERN_NOISE, 41), d, ESS_VOXEL_U8);
+    make_tf(s.vol.value_min, s.vol.value_max, 42, 1, &s.tf);
     const uint32_t bricks[] = {2, 1, 8};
     for (size_t b = 0; b < sizeof bricks / sizeof bricks[0]; b++) {
         ess_hierarchy ref = {NULL, 0};
         for (int threads = 1; threads <= 3; threads++) {
-            void *ctx = open_threads(be, &vol, &tf, threads);
+            void *ctx = open_ctx_threads(be, &s.vol, &s.tf, ESS_FILTER_SW, threads);
             ess_accel acc;
-            build_lbvh(be, ctx, bricks[b], &vol, &acc);
+            build_lbvh(be, ctx, bricks[b], &s.vol, &acc);
             be->destroy(ctx);
             if (threads == 1) {
                 ref = acc.tree;
@@ -373,9 +337,7 @@ static void test_threads_same_tree(void **state)
         }
         ess_hierarchy_free(&ref);
     }
-    ess_tf_free(&tf);
-    ess_volume_close(&vol);
-    free(buf);
+    scene_close(&s);
 }
 
 /* ---- images ---------------------------------------------------------------- */
@@ -413,24 +375,16 @@ static void compare_images(const ess_backend_v1 *be, const char *label)
         {{33, 20, 41}, PATTERN_NOISE, ESS_VOXEL_U16, 8},
         {{45, 38, 29}, PATTERN_BLOBS, ESS_VOXEL_I16, 16},
     };
-    const struct { uint32_t frame, frames, w, h; double elev; } views[] = {
-        {0, 4, 64, 48, 0.0}, {1, 4, 64, 48, 0.0}, {1, 8, 64, 48, 0.0}, {5, 17, 64, 48, 20.0},
-        {0, 1, 64, 48, 89.0}, {3, 7, 64, 48, -89.0}, {0, 4, 16, 16, 0.0}, {2, 4, 16, 16, 0.0},
-    };
     for (size_t c = 0; c < sizeof cases / sizeof cases[0]; c++) {
-        void *buf = make_voxels(cases[c].dims, cases[c].type, cases[c].pat, 800 + c);
-        ess_volume vol;
-        wrap_volume(buf, cases[c].dims, cases[c].type, &vol);
-        ess_tf tf;
-        make_tf(vol.value_min, vol.value_max, 810 + c, 1, &tf);
-        void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
+        scene s;
+        scene_random(&s, be, cases[c].dims, cases[c].type, cases[c].pat, 800 + c, 810 + c);
         ess_accel acc;
-        build_lbvh(be, ctx, cases[c].brick, &vol, &acc);
+        build_lbvh(be, s.ctx, cases[c].brick, &s.vol, &acc);
         assert_true(acc.tree.count > 1);
         if (be != omp) {
-            void *octx = open_ctx(omp, &vol, &tf, ESS_FILTER_SW);
+            void *octx = open_ctx(omp, &s.vol, &s.tf, ESS_FILTER_SW);
             ess_accel oacc;
-            build_lbvh(omp, octx, cases[c].brick, &vol, &oacc);
+            build_lbvh(omp, octx, cases[c].brick, &s.vol, &oacc);
             uint32_t na, nb;
             int32_t *a = leaf_boxes(&acc.tree, &na), *b = leaf_boxes(&oacc.tree, &nb);
             assert_int_equal(acc.tree.count, oacc.tree.count);
@@ -441,74 +395,39 @@ static void compare_images(const ess_backend_v1 *be, const char *label)
             ess_accel_free(&oacc);
             omp->destroy(octx);
         }
-        for (size_t w = 0; w < sizeof views / sizeof views[0]; w++) {
-            char what[96];
-            snprintf(what, sizeof what, "%s: case %zu view %zu", label, c, w);
-            expect_matches_naive(be, ctx, &vol, &acc, views[w].w, views[w].h, views[w].frame, views[w].frames,
-                                 views[w].elev, what);
-        }
-        assert_int_equal(be->use_accel(ctx, NULL, NULL, &(ess_error){0}), ESS_OK);
+        char what[96];
+        snprintf(what, sizeof what, "%s: case %zu", label, c);
+        expect_views_match_naive(be, s.ctx, &s.vol, &acc, CHECK_VIEWS, what);
         ess_accel_free(&acc);
-        be->destroy(ctx);
-        ess_tf_free(&tf);
-        ess_volume_close(&vol);
-        free(buf);
+        scene_close(&s);
     }
 }
 
-static void test_images_omp(void **state)
-{
-    (void)state;
-    compare_images(load_backend("omp"), "omp");
-}
-
-static void test_images_cuda(void **state)
-{
-    (void)state;
-    const ess_backend_v1 *cuda = load_backend("cuda");
-    if (!cuda) skip();
-    compare_images(cuda, "cuda");
-}
+IMAGE_TESTS(compare_images)
 
 /* A sparse volume (two small cubes): the tree must actually skip samples. */
 static void test_tree_skips(void **state)
 {
     (void)state;
-    const ess_backend_v1 *be = load_backend("omp");
     const uint64_t d[3] = {64, 64, 64};
     uint8_t *buf = calloc(64 * 64 * 64, 1);
-    for (int z = 0; z < 5; z++)
-        for (int y = 0; y < 5; y++)
-            for (int x = 0; x < 5; x++) {
-                buf[(10 + x) + 64 * ((20 + y) + 64 * (30 + z))] = 220;
-                buf[(45 + x) + 64 * ((40 + y) + 64 * (12 + z))] = 180;
-            }
-    ess_volume vol;
-    wrap_volume(buf, d, ESS_VOXEL_U8, &vol);
-    ess_tf_point pts[3] = {{0, {0, 0, 0, 0}}, {100, {0, 0, 0, 0}}, {255, {1, 1, 1, 0.5f}}};
-    ess_tf tf;
-    ess_error err;
-    assert_int_equal(ess_tf_bake(pts, 3, &tf, &err), ESS_OK);
-    void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
+    fill_box(buf, d, (const int[3]){10, 20, 30}, (const int[3]){15, 25, 35}, 220);
+    fill_box(buf, d, (const int[3]){45, 40, 12}, (const int[3]){50, 45, 17}, 180);
+    const ess_tf_point pts[3] = {{0, {0, 0, 0, 0}}, {100, {0, 0, 0, 0}}, {255, {1, 1, 1, 0.5f}}};
+    scene s;
+    scene_points(&s, load_backend("omp"), buf, d, ESS_VOXEL_U8, pts, 3);
     ess_accel acc;
-    build_lbvh(be, ctx, 8, &vol, &acc);
-    uint64_t sn, sl;
-    assert_int_equal(be->use_accel(ctx, NULL, NULL, &err), ESS_OK);
-    float *a = render_view(be, ctx, &vol, 48, 48, 1, 5, 15.0, 0.5f, &sn);
-    assert_int_equal(be->use_accel(ctx, &acc, NULL, &err), ESS_OK);
-    float *b = render_view(be, ctx, &vol, 48, 48, 1, 5, 15.0, 0.5f, &sl);
-    if (!(sl * 4 < sn)) fprintf(stderr, "lbvh samples %llu, naive %llu\n", (unsigned long long)sl, (unsigned long long)sn);
-    assert_true(sl * 4 < sn);
-    img_diff dd = diff_images(a, b, 48 * 48);
-    assert_true(dd.identical >= 0.9999);
-    free(a);
-    free(b);
-    assert_int_equal(be->use_accel(ctx, NULL, NULL, &err), ESS_OK);
+    build_lbvh(s.be, s.ctx, 8, &s.vol, &acc);
+    const check_view v = {1, 5, 48, 48, 15.0};
+    const naive_cmp r = against_naive(&s, &acc, &v, 0.5f);
+    if (!(r.samples * 4 < r.naive))
+        fprintf(stderr, "lbvh samples %llu, naive %llu\n", (unsigned long long)r.samples, (unsigned long long)r.naive);
+    assert_true(r.samples * 4 < r.naive);
+    assert_true(r.d.identical >= 0.9999);
+    ess_error err;
+    assert_int_equal(s.be->use_accel(s.ctx, NULL, NULL, &err), ESS_OK);
     ess_accel_free(&acc);
-    be->destroy(ctx);
-    ess_tf_free(&tf);
-    ess_volume_close(&vol);
-    free(buf);
+    scene_close(&s);
 }
 
 int main(void)

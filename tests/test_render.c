@@ -1,7 +1,7 @@
 /* The naive OpenMP renderer against an independent double-precision marcher
  * (same camera, lattice and baked table, everything else recomputed in
  * double), plus rays that are axis-parallel, graze faces or miss. */
-#include "support.h"
+#include "render_check.h"
 
 #include "essbench/camera.h"
 
@@ -75,39 +75,29 @@ static void ref_pixel(const ess_volume *v, const ess_tf *tf, const ess_camera *c
 static void compare_to_reference(test_pattern pat, const uint64_t dims[3], uint32_t frame, uint32_t frames,
                                  double elev, float step, uint64_t seed)
 {
-    const ess_backend_v1 *be = load_backend("omp");
-    assert_non_null(be);
-    void *buf = make_voxels(dims, ESS_VOXEL_F32, pat, seed);
-    ess_volume vol;
-    wrap_volume(buf, dims, ESS_VOXEL_F32, &vol);
     /* A smooth TF: the float and double marchers may differ by rounding in
      * the sample position, which a smooth TF keeps far below 1e-4. */
-    ess_tf_point pts[4] = {{0, {0, 0, 0, 0}}, {40, {0.2f, 0.4f, 1, 0}}, {160, {1, 0.6f, 0.2f, 0.08f}},
-                           {255, {1, 1, 1, 0.15f}}};
-    ess_tf tf;
-    ess_error err;
-    assert_int_equal(ess_tf_bake(pts, 4, &tf, &err), ESS_OK);
-    void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
-    assert_int_equal(be->use_accel(ctx, NULL, NULL, &err), ESS_OK);
+    const ess_tf_point pts[4] = {{0, {0, 0, 0, 0}}, {40, {0.2f, 0.4f, 1, 0}}, {160, {1, 0.6f, 0.2f, 0.08f}},
+                                 {255, {1, 1, 1, 0.15f}}};
+    scene s;
+    scene_points(&s, load_backend("omp"), make_voxels(dims, ESS_VOXEL_F32, pat, seed), dims, ESS_VOXEL_F32, pts, 4);
     const uint32_t W = 48, H = 40;
-    float *img = render_view(be, ctx, &vol, W, H, frame, frames, elev, step, NULL);
+    const check_view v = {frame, frames, W, H, elev};
+    float *img = render_with(&s, NULL, &v, step).img;
     ess_camera cam;
-    ess_camera_orbit(&cam, vol.dims, vol.spacing, W, H, frame, frames, elev);
+    ess_camera_orbit(&cam, s.vol.dims, s.vol.spacing, W, H, frame, frames, elev);
     double worst = 0.0, lit = 0.0;
     for (uint32_t y = 0; y < H; y++)
         for (uint32_t x = 0; x < W; x++) {
             double ref[4];
-            ref_pixel(&vol, &tf, &cam, x, y, step, ref);
+            ref_pixel(&s.vol, &s.tf, &cam, x, y, step, ref);
             lit += ref[3];
             for (int c = 0; c < 4; c++) worst = fmax(worst, fabs(ref[c] - img[4 * ((size_t)y * W + x) + c]));
         }
     assert_true(lit > 1.0); /* the view shows something */
     assert_true(worst <= 1e-4);
     free(img);
-    be->destroy(ctx);
-    ess_tf_free(&tf);
-    ess_volume_close(&vol);
-    free(buf);
+    scene_close(&s);
 }
 
 static void test_naive_vs_double(void **state)
@@ -126,71 +116,53 @@ static void test_naive_vs_double(void **state)
 static void test_grazing_rays(void **state)
 {
     (void)state;
-    const ess_backend_v1 *be = load_backend("omp");
     const uint64_t dims[3] = {16, 8, 16};
     float *buf = malloc(16 * 8 * 16 * sizeof(float));
     for (int i = 0; i < 16 * 8 * 16; i++) buf[i] = 100.0f;
-    ess_volume vol;
-    wrap_volume(buf, dims, ESS_VOXEL_F32, &vol);
-    ess_tf_point pts[2] = {{0, {1, 1, 1, 0.1f}}, {255, {1, 1, 1, 0.1f}}};
-    ess_tf tf;
-    ess_error err;
-    assert_int_equal(ess_tf_bake(pts, 2, &tf, &err), ESS_OK);
-    void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
-    assert_int_equal(be->use_accel(ctx, NULL, NULL, &err), ESS_OK);
+    const ess_tf_point pts[2] = {{0, {1, 1, 1, 0.1f}}, {255, {1, 1, 1, 0.1f}}};
+    scene s;
+    scene_points(&s, load_backend("omp"), buf, dims, ESS_VOXEL_F32, pts, 2);
     ess_camera cam;
-    ess_camera_orbit(&cam, dims, vol.spacing, 2, 2, 0, 4, 0.0);
+    ess_camera_orbit(&cam, dims, s.vol.spacing, 2, 2, 0, 4, 0.0);
     ess_ray r = ess_camera_ray(&cam, 0, 0);
     assert_true(r.d[0] == 0.0f && r.d[1] == 0.0f); /* axis-parallel */
     assert_true(r.o[1] == 8.0f);                   /* on the top face */
-    uint64_t samples;
-    float *img = render_view(be, ctx, &vol, 2, 2, 0, 4, 0.0, 0.5f, &samples);
+    const shot sh = render_with(&s, NULL, &(check_view){0, 4, 2, 2, 0.0}, 0.5f);
     /* four rays, each through 16 voxels at step 0.5: 32 samples each */
-    assert_int_equal(samples, 4 * 32);
+    assert_int_equal(sh.samples, 4 * 32);
     double expect = 1.0 - pow(1.0 - 0.1, 16.0); /* 32 half steps of alpha 0.1 per voxel */
-    for (int p = 0; p < 4; p++) assert_float_equal(img[4 * p + 3], expect, 1e-5);
-    free(img);
+    for (int p = 0; p < 4; p++) assert_float_equal(sh.img[4 * p + 3], expect, 1e-5);
+    free(sh.img);
     /* A ray grazing a corner edge at 45 degrees, and views that miss. */
-    img = render_view(be, ctx, &vol, 3, 5, 1, 8, 0.0, 0.5f, NULL);
+    float *img = render_view(s.be, s.ctx, &s.vol, 3, 5, 1, 8, 0.0, 0.5f, NULL);
     for (int p = 0; p < 15 * 4; p++) assert_false(isnan(img[p]));
     free(img);
-    be->destroy(ctx);
-    ess_tf_free(&tf);
-    ess_volume_close(&vol);
-    free(buf);
+    scene_close(&s);
 }
 
 /* Early ray termination stops at the threshold and takes fewer samples. */
 static void test_ert(void **state)
 {
     (void)state;
-    const ess_backend_v1 *be = load_backend("omp");
     const uint64_t dims[3] = {20, 20, 20};
-    void *buf = make_voxels(dims, ESS_VOXEL_U8, PATTERN_BLOBS, 9);
-    ess_volume vol;
-    wrap_volume(buf, dims, ESS_VOXEL_U8, &vol);
-    ess_tf_point pts[2] = {{0, {1, 1, 1, 0.5f}}, {255, {1, 1, 1, 0.9f}}};
-    ess_tf tf;
+    const ess_tf_point pts[2] = {{0, {1, 1, 1, 0.5f}}, {255, {1, 1, 1, 0.9f}}};
+    scene s;
+    scene_points(&s, load_backend("omp"), make_voxels(dims, ESS_VOXEL_U8, PATTERN_BLOBS, 9), dims, ESS_VOXEL_U8, pts, 2);
     ess_error err;
-    assert_int_equal(ess_tf_bake(pts, 2, &tf, &err), ESS_OK);
-    void *ctx = open_ctx(be, &vol, &tf, ESS_FILTER_SW);
-    assert_int_equal(be->use_accel(ctx, NULL, NULL, &err), ESS_OK);
+    assert_int_equal(s.be->use_accel(s.ctx, NULL, NULL, &err), ESS_OK);
     ess_camera cam;
-    ess_camera_orbit(&cam, dims, vol.spacing, 16, 16, 0, 1, 0.0);
+    ess_camera_orbit(&cam, dims, s.vol.spacing, 16, 16, 0, 1, 0.0);
     float img[16 * 16 * 4];
     ess_render_params off = {0.5f, 2.0f}, on = {0.5f, 0.9f};
     ess_frame_result a, b;
-    assert_int_equal(be->render(ctx, &cam, &off, img, &a, &err), ESS_OK);
-    assert_int_equal(be->render(ctx, &cam, &on, img, &b, &err), ESS_OK);
+    assert_int_equal(s.be->render(s.ctx, &cam, &off, img, &a, &err), ESS_OK);
+    assert_int_equal(s.be->render(s.ctx, &cam, &on, img, &b, &err), ESS_OK);
     assert_true(b.samples < a.samples);
     for (int p = 0; p < 256; p++) {
         assert_true(img[4 * p + 3] >= 0.9f);
         assert_true(img[4 * p + 3] < 0.9f + 0.5f); /* one sample past the threshold at most */
     }
-    be->destroy(ctx);
-    ess_tf_free(&tf);
-    ess_volume_close(&vol);
-    free(buf);
+    scene_close(&s);
 }
 
 int main(void)

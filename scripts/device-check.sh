@@ -16,8 +16,8 @@
 # tests that write images fail.
 #
 # Environment: BENCH=0 skips the benchmark; TESTS=0 skips the tests,
-# TESTS=cuda runs only the GPU test binaries build/tests/test_cuda*
-# (each under TEST_TIMEOUT seconds, default 300), and with SANITIZE=1 once
+# TESTS=cuda runs only the unit-test binaries build/tests/test_* (GPU tests
+# enabled; no CLI tests; each under TEST_TIMEOUT seconds, default 300), and with SANITIZE=1 once
 # more under compute-sanitizer (sanitize.log); SETS, FILTERS, STRUCTS, FRAMES,
 # SIZE, STEP, CELL, DENSE, DENSE_SIZES, TUNE pass to bench/gpu.sh.
 set -uo pipefail
@@ -79,7 +79,9 @@ fi
 echo "device-check: build ok"
 rc=0
 if [ "${TESTS:-1}" = cuda ]; then
-    for t in "$BUILD"/tests/test_cuda*; do
+    # Every unit-test binary: the structure tests (kd, lbvh, hybrid) render
+    # on CUDA too.
+    for t in "${tests[@]}"; do
         echo "== $t"
         ESSBENCH_PLUGIN_PATH=$BUILD timeout "${TEST_TIMEOUT:-300}" "$t" || { e=$?; rc=1; echo "== $t: exit $e"; }
     done >"$OUTDIR/tests.log" 2>&1

@@ -30,12 +30,18 @@ BUILD=${BUILD:-build}
 PREFIX=$ROOT/.carry/prefix
 LIB=$PREFIX/usr/lib/x86_64-linux-gnu
 
+# That machine's image was never seen to hold make: a make carried in
+# .carry/bin (a Debian make, needing glibc 2.27) stands in where it has none.
+if ! command -v make >/dev/null && [ -x .carry/bin/make ]; then
+    export PATH="$PATH:$ROOT/.carry/bin"
+fi
+
 {
     date -u
     nvidia-smi
     command -v nvcc && nvcc --version
     gcc --version | head -1
-    make --version | head -1
+    command -v make && make --version | head -1
     echo "cores: $(nproc)"
 } >"$OUTDIR/device.txt" 2>&1
 

@@ -56,11 +56,26 @@ static void test_flags_brute_force(void **state)
     assert_non_null(be);
     const uint64_t sizes[][3] = {{1, 1, 1}, {17, 9, 33}, {40, 40, 8}};
     const uint32_t cells[] = {1, 4, 16, 5};
+    /* float32 and float64; nonfinite 0: the NaN-free path; 1: NaN and +-Inf
+     * sprinkled in (every voxel of the 1^3 volume NaN), the NaN-ignoring one */
+    for (int f64 = 0; f64 < 2; f64++)
+    for (int nonfinite = 0; nonfinite < 2; nonfinite++)
     for (size_t s = 0; s < 3; s++)
         for (size_t c = 0; c < 4; c++) {
             scene sc;
-            scene_wrap(&sc, make_voxels(sizes[s], ESS_VOXEL_F32, (test_pattern)((s + c) % 4), 40 + s * 7 + c), sizes[s],
-                       ESS_VOXEL_F32);
+            const ess_voxel_type type = f64 ? ESS_VOXEL_F64 : ESS_VOXEL_F32;
+            void *v = make_voxels(sizes[s], type, (test_pattern)((s + c) % 4), 40 + s * 7 + c);
+            const uint64_t n = sizes[s][0] * sizes[s][1] * sizes[s][2];
+            uint64_t seed = 90 + s * 4 + c;
+            for (uint64_t i = 0; nonfinite && i < n; i++) {
+                double u = n == 1 ? 0.0 : rng_uniform(&seed);
+                double x = u < 0.15 ? NAN : u < 0.17 ? INFINITY : u < 0.19 ? -INFINITY : 0.0;
+                if (x == 0.0) continue;
+                if (f64) ((double *)v)[i] = x;
+                else ((float *)v)[i] = (float)x;
+            }
+            scene_wrap(&sc, v, sizes[s], type);
+            assert_int_equal(sc.vol.nonfinite > 0, nonfinite);
             make_tf(0, 255, 77 + c, 1, &sc.tf);
             scene_start(&sc, be);
             ess_build_params bp = {.kind = ESS_STRUCT_GRID, .cell = cells[c]};

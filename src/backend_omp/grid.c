@@ -16,13 +16,14 @@
 static inline float nmin(float a, float b) { return b < a || a != a ? b : a; }
 static inline float nmax(float a, float b) { return b > a || a != a ? b : a; }
 
-/* Per type T (working type W: T itself for integers, float for floats):
- *   cols_T: folds a voxel row into per-column minima and maxima, element
+/* Per type T (working type W: T itself for integers, float for floats),
+ * functions named after SUF:
+ *   cols_SUF: folds a voxel row into per-column minima and maxima, element
  *           by element (whole rows: the loop vectorizes);
- *   cells_T: per cell k of the row, the range of the columns it reads,
+ *   cells_SUF: per cell k of the row, the range of the columns it reads,
  *           x from kC-1 to (k+1)C clamped, into out as floats. */
-#define DEFINE_GRID_ROWS(T, W, INIT_MN, INIT_MX, MIN, MAX, CONV)                                       \
-    static void cols_##T(const T *restrict s, int64_t X, W *restrict mn, W *restrict mx)               \
+#define DEFINE_GRID_ROWS(SUF, T, W, INIT_MN, INIT_MX, MIN, MAX, CONV)                                     \
+    static void cols_##SUF(const T *restrict s, int64_t X, W *restrict mn, W *restrict mx)               \
     {                                                                                                   \
         for (int64_t x = 0; x < X; x++) {                                                               \
             const W v = CONV(s[x]);                                                                     \
@@ -30,8 +31,8 @@ static inline float nmax(float a, float b) { return b > a || a != a ? b : a; }
             mx[x] = MAX(mx[x], v);                                                                      \
         }                                                                                               \
     }                                                                                                   \
-    static void cells_##T(const W *restrict mn, const W *restrict mx, int64_t X, int64_t C, int32_t ncx, \
-                          float *restrict out)                                                          \
+    static void cells_##SUF(const W *restrict mn, const W *restrict mx, int64_t X, int64_t C, int32_t ncx, \
+                            float *restrict out)                                                          \
     {                                                                                                   \
         for (int64_t k = 0; k < ncx; k++) {                                                             \
             const int64_t a = k * C > 0 ? k * C - 1 : 0;                                                \
@@ -49,11 +50,18 @@ static inline float nmax(float a, float b) { return b > a || a != a ? b : a; }
 #define IMAX(a, b) ((b) > (a) ? (b) : (a))
 #define AS_IS(v) (v)
 #define AS_FLOAT(v) ((float)(v))
-DEFINE_GRID_ROWS(uint8_t, uint8_t, UINT8_MAX, 0, IMIN, IMAX, AS_IS)
-DEFINE_GRID_ROWS(uint16_t, uint16_t, UINT16_MAX, 0, IMIN, IMAX, AS_IS)
-DEFINE_GRID_ROWS(int16_t, int16_t, INT16_MAX, INT16_MIN, IMIN, IMAX, AS_IS)
-DEFINE_GRID_ROWS(float, float, NAN, NAN, nmin, nmax, AS_IS)
-DEFINE_GRID_ROWS(double, float, NAN, NAN, nmin, nmax, AS_FLOAT) /* narrowed as omp_row_to_float does */
+DEFINE_GRID_ROWS(u8, uint8_t, uint8_t, UINT8_MAX, 0, IMIN, IMAX, AS_IS)
+DEFINE_GRID_ROWS(u16, uint16_t, uint16_t, UINT16_MAX, 0, IMIN, IMAX, AS_IS)
+DEFINE_GRID_ROWS(i16, int16_t, int16_t, INT16_MAX, INT16_MIN, IMIN, IMAX, AS_IS)
+DEFINE_GRID_ROWS(f32n, float, float, NAN, NAN, nmin, nmax, AS_IS)
+DEFINE_GRID_ROWS(f64n, double, float, NAN, NAN, nmin, nmax, AS_FLOAT) /* narrowed as omp_row_to_float does */
+/* Float volumes without NaN or +-Inf (vol->nonfinite == 0, counted at load):
+ * plain compares from +-Inf give the same minima and maxima bit for bit as
+ * nmin/nmax from NaN (those differ only where an operand is NaN), and the
+ * loops vectorise to single min/max instructions; a double beyond FLT_MAX
+ * narrows to +-Inf, which both orders alike. */
+DEFINE_GRID_ROWS(f32, float, float, INFINITY, -INFINITY, IMIN, IMAX, AS_IS)
+DEFINE_GRID_ROWS(f64, double, float, INFINITY, -INFINITY, IMIN, IMAX, AS_FLOAT)
 
 /* The ranges of the cells of row (cy, cz) into out (2 floats per cell);
  * cols is scratch of 2 X floats (enough for any working type). */
@@ -65,22 +73,27 @@ static void row_of_cells(const omp_ctx *c, int64_t C, int32_t ncx, int64_t cy, i
     const int64_t y0 = cy * C > 0 ? cy * C - 1 : 0, y1 = (cy + 1) * C < Y ? (cy + 1) * C : Y - 1;
     const int64_t z0 = cz * C > 0 ? cz * C - 1 : 0, z1 = (cz + 1) * C < Z ? (cz + 1) * C : Z - 1;
     const void *data = c->vol->data;
-#define ROWS(T, W, INIT_MN, INIT_MX)                                                                    \
+#define ROWS(SUF, T, W, INIT_MN, INIT_MX)                                                                  \
     {                                                                                                   \
         W *mn = (W *)cols, *mx = mn + X;                                                                \
         for (int64_t x = 0; x < X; x++) mn[x] = INIT_MN, mx[x] = INIT_MX;                               \
         for (int64_t z = z0; z <= z1; z++)                                                              \
             for (int64_t y = y0; y <= y1; y++)                                                          \
-                cols_##T((const T *)data + (uint64_t)z * c->stride_z + (uint64_t)y * c->stride_y, X, mn, mx); \
-        cells_##T(mn, mx, X, C, ncx, out);                                                              \
+                cols_##SUF((const T *)data + (uint64_t)z * c->stride_z + (uint64_t)y * c->stride_y, X, mn, mx); \
+        cells_##SUF(mn, mx, X, C, ncx, out);                                                             \
         break;                                                                                          \
     }
+    const int finite = c->vol->nonfinite == 0;
     switch (c->vol->type) {
-    case ESS_VOXEL_U8: ROWS(uint8_t, uint8_t, UINT8_MAX, 0)
-    case ESS_VOXEL_U16: ROWS(uint16_t, uint16_t, UINT16_MAX, 0)
-    case ESS_VOXEL_I16: ROWS(int16_t, int16_t, INT16_MAX, INT16_MIN)
-    case ESS_VOXEL_F32: ROWS(float, float, NAN, NAN)
-    case ESS_VOXEL_F64: ROWS(double, float, NAN, NAN)
+    case ESS_VOXEL_U8: ROWS(u8, uint8_t, uint8_t, UINT8_MAX, 0)
+    case ESS_VOXEL_U16: ROWS(u16, uint16_t, uint16_t, UINT16_MAX, 0)
+    case ESS_VOXEL_I16: ROWS(i16, int16_t, int16_t, INT16_MAX, INT16_MIN)
+    case ESS_VOXEL_F32:
+        if (finite) ROWS(f32, float, float, INFINITY, -INFINITY)
+        ROWS(f32n, float, float, NAN, NAN)
+    case ESS_VOXEL_F64:
+        if (finite) ROWS(f64, double, float, INFINITY, -INFINITY)
+        ROWS(f64n, double, float, NAN, NAN)
     default: /* unknown types read as 0, as omp_row_to_float reads them */
         for (int32_t k = 0; k < ncx; k++) out[2 * k] = out[2 * k + 1] = 0.0f;
         break;

@@ -574,13 +574,19 @@ static void test_refusals(void **state)
     hyb.grid.count = 64 * 2 * 2;
     hyb.grid.visible = calloc(hyb.grid.count, 1);
     assert_int_equal(gpu->use_accel(cg, &hyb, NULL, &err), ESS_E_INTERNAL);
-    /* after a refusal nothing is in use: render is naive */
+    /* after a refusal nothing is in use: render is naive, the same samples
+     * as after use_accel(NULL). 17x17: a pixel row through the middle (the
+     * volume is 8 voxels high in a view fitted to its 260; at 16x16 no
+     * pixel centre meets it, on either backend, and there are no samples) */
     ess_camera cam;
-    ess_camera_orbit(&cam, vol.dims, vol.spacing, 16, 16, 0, 1, 0.0);
+    ess_camera_orbit(&cam, vol.dims, vol.spacing, 17, 17, 0, 1, 0.0);
     ess_render_params rp = {0.5f, 2.0f};
-    ess_frame_result fr;
+    ess_frame_result fr, naive;
     assert_int_equal(gpu->render(cg, &cam, &rp, NULL, &fr, &err), ESS_OK);
-    assert_true(fr.samples > 0);
+    assert_int_equal(gpu->use_accel(cg, NULL, NULL, &err), ESS_OK);
+    assert_int_equal(gpu->render(cg, &cam, &rp, NULL, &naive, &err), ESS_OK);
+    assert_true(naive.samples > 0);
+    assert_int_equal(fr.samples, naive.samples);
 
     ess_accel_free(&deep);
     ess_accel_free(&bad);

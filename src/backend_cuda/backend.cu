@@ -13,6 +13,13 @@
 static void cuda_describe_prop(int device, ess_device_info *info, cudaDeviceProp *prop)
 {
     memset(info, 0, sizeof *info);
+    /* Every CUDA call of the plugin comes after this one, so the runtime is
+     * not yet initialised: ask it to load all kernels when the context is
+     * created. With the default lazy loading the first launch of each kernel
+     * loads it inside the phase that launches it (the first H100 run: the
+     * 1024^3 classification 2.06 ms lazy, 1.61 ms eager), and the phases
+     * are what essbench reports. A CUDA_MODULE_LOADING the user set wins. */
+    setenv("CUDA_MODULE_LOADING", "EAGER", 0);
     int count = 0;
     cudaError_t e = cudaGetDeviceCount(&count);
     if (e != cudaSuccess) {

@@ -53,15 +53,16 @@ static inline float nmax(float a, float b) { return b > a || a != a ? b : a; }
 DEFINE_GRID_ROWS(u8, uint8_t, uint8_t, UINT8_MAX, 0, IMIN, IMAX, AS_IS)
 DEFINE_GRID_ROWS(u16, uint16_t, uint16_t, UINT16_MAX, 0, IMIN, IMAX, AS_IS)
 DEFINE_GRID_ROWS(i16, int16_t, int16_t, INT16_MAX, INT16_MIN, IMIN, IMAX, AS_IS)
-DEFINE_GRID_ROWS(f32n, float, float, NAN, NAN, nmin, nmax, AS_IS)
-DEFINE_GRID_ROWS(f64n, double, float, NAN, NAN, nmin, nmax, AS_FLOAT) /* narrowed as omp_row_to_float does */
-/* Float volumes without NaN or +-Inf (vol->nonfinite == 0, counted at load):
+DEFINE_GRID_ROWS(f32, float, float, NAN, NAN, nmin, nmax, AS_IS)
+DEFINE_GRID_ROWS(f64, double, float, NAN, NAN, nmin, nmax, AS_FLOAT) /* narrowed as omp_row_to_float does */
+/* Float volumes without NaN or +-Inf (vol->nonfinite == 0, counted at load;
+ * the n suffix as in occupancy_box.h):
  * plain compares from +-Inf give the same minima and maxima bit for bit as
  * nmin/nmax from NaN (those differ only where an operand is NaN), and the
  * loops vectorise to single min/max instructions; a double beyond FLT_MAX
  * narrows to +-Inf, which both orders alike. */
-DEFINE_GRID_ROWS(f32, float, float, INFINITY, -INFINITY, IMIN, IMAX, AS_IS)
-DEFINE_GRID_ROWS(f64, double, float, INFINITY, -INFINITY, IMIN, IMAX, AS_FLOAT)
+DEFINE_GRID_ROWS(f32n, float, float, INFINITY, -INFINITY, IMIN, IMAX, AS_IS)
+DEFINE_GRID_ROWS(f64n, double, float, INFINITY, -INFINITY, IMIN, IMAX, AS_FLOAT)
 
 /* The ranges of the cells of row (cy, cz) into out (2 floats per cell);
  * cols is scratch of 2 X floats (enough for any working type). */
@@ -89,11 +90,11 @@ static void row_of_cells(const omp_ctx *c, int64_t C, int32_t ncx, int64_t cy, i
     case ESS_VOXEL_U16: ROWS(u16, uint16_t, uint16_t, UINT16_MAX, 0)
     case ESS_VOXEL_I16: ROWS(i16, int16_t, int16_t, INT16_MAX, INT16_MIN)
     case ESS_VOXEL_F32:
-        if (finite) ROWS(f32, float, float, INFINITY, -INFINITY)
-        ROWS(f32n, float, float, NAN, NAN)
+        if (finite) ROWS(f32n, float, float, INFINITY, -INFINITY)
+        ROWS(f32, float, float, NAN, NAN)
     case ESS_VOXEL_F64:
-        if (finite) ROWS(f64, double, float, INFINITY, -INFINITY)
-        ROWS(f64n, double, float, NAN, NAN)
+        if (finite) ROWS(f64n, double, float, INFINITY, -INFINITY)
+        ROWS(f64, double, float, NAN, NAN)
     default: /* unknown types read as 0, as omp_row_to_float reads them */
         for (int32_t k = 0; k < ncx; k++) out[2 * k] = out[2 * k + 1] = 0.0f;
         break;

@@ -44,17 +44,8 @@ RESULTS="$OUTDIR/error-results.md"
 threads=()
 [ -n "${THREADS:-}" ] && threads=(--threads "$THREADS")
 
-line=$(awk -v id="$SET" '$1 == id' datasets.txt)
-[ -n "$line" ] || { echo "error.sh: no data set '$SET' in datasets.txt" >&2; exit 1; }
-vol="$DATA/$(echo "$line" | awk '{print $2}')"
-tf=$(echo "$line" | awk '{print $6}')
-name="$SET ($(echo "$line" | awk '{print $3}'))"
-if [ ! -f "$vol" ]; then
-    case $line in
-        *gen=essbench*) "$ESS" gen $(echo "$line" | sed 's/.*gen=essbench gen //') -o "$DATA" >/dev/null ;;
-        *) echo "error.sh: $SET is a download: run scripts/fetch-datasets.sh first" >&2; exit 1 ;;
-    esac
-fi
+source bench/dataset.sh
+set_info "$SET"
 
 # render TAG ARGS...: ERR_FRAMES frames as WORK/TAG-<i>.exr, stats WORK/TAG.json.
 render() {

@@ -66,26 +66,7 @@ extra=()
 [ -n "${STEP:-}" ] && extra+=(--step "$STEP")
 [ -n "${CELL:-}" ] && extra+=(--cell "$CELL")
 
-# set ID: the data set's .raw path (generated if missing) and its TF, from
-# datasets.txt, into the globals vol, tf, name.
-set_info() {
-    local line
-    line=$(awk -v id="$1" '$1 == id' datasets.txt)
-    [ -n "$line" ] || { echo "gpu.sh: no data set '$1' in datasets.txt" >&2; exit 1; }
-    local file dims src
-    file=$(echo "$line" | awk '{print $2}')
-    dims=$(echo "$line" | awk '{print $3}')
-    tf=$(echo "$line" | awk '{print $6}')
-    src=$(echo "$line" | sed 's/.*gen=essbench gen //')
-    vol="$DATA/$file"
-    name="$1 ($dims)"
-    if [ ! -f "$vol" ]; then
-        case $line in
-            *gen=essbench*) "$ESS" gen $src -o "$DATA" >/dev/null ;;
-            *) echo "gpu.sh: $1 is a download: run scripts/fetch-datasets.sh first" >&2; exit 1 ;;
-        esac
-    fi
-}
+source bench/dataset.sh
 
 # Where a structure is built: k-d trees and hybrids on the CPU.
 build_backend() {

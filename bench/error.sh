@@ -57,34 +57,25 @@ render() {
     "${cmd[@]}"
 }
 
-# The frame files of a run: the name pattern's %d, however it is padded.
-frame_file() {
-    local f
-    for f in "$WORK/$1-$2.exr" "$WORK/$1-0$2.exr" "$WORK/$1-00$2.exr" "$WORK/$1-000$2.exr"; do
-        [ -f "$f" ] && { echo "$f"; return; }
-    done
-    echo "error.sh: no frame $2 of $1 in $WORK" >&2
-    exit 1
-}
-
 render ref --backend omp ${threads[@]+"${threads[@]}"} --structure naive --step "$REF_STEP"
 ref_ms=$($field "$WORK/ref.json" ms_mean)
 
 table="| data set | backend | structure | filter | step | ERT | ms/frame | RMSE (mean) | PSNR dB (lowest) | max difference |
 |---|---|---|---|---|---|---|---|---|---|"
-# cmp FILE KEY: a member of `essbench compare`'s one-line JSON object.
-cmp() { sed -n "s/.*\"$2\": *\([^,}]*\).*/\1/p" "$1"; }
+# compare_field FILE KEY: a number of `essbench compare`'s one-line JSON
+# object (scripts/json-field.sh reads one member per line).
+compare_field() { sed -n "s/.*\"$2\": *\([^,}]*\).*/\1/p" "$1"; }
 
 row_of() {  # tag filter step ert
     local tag=$1 sum=0 low="" mx=0 i js psnr
     for i in $(seq 0 $((ERR_FRAMES - 1))); do
         js="$WORK/$tag-cmp-$i.json"
-        "$ESS" compare "$(frame_file "$tag" "$i")" "$(frame_file ref "$i")" >"$js"
-        sum=$(awk -v a="$sum" -v b="$(cmp "$js" rmse)" 'BEGIN { printf "%.9g", a + b }')
-        psnr=$(cmp "$js" psnr)
+        "$ESS" compare "$WORK/$tag-$i.exr" "$WORK/ref-$i.exr" >"$js"
+        sum=$(awk -v a="$sum" -v b="$(compare_field "$js" rmse)" 'BEGIN { printf "%.9g", a + b }')
+        psnr=$(compare_field "$js" psnr)
         [ "$psnr" = null ] && psnr=inf
         low=$(awk -v a="$low" -v b="$psnr" 'BEGIN { print (a == "" || (b != "inf" && (a == "inf" || b + 0 < a + 0))) ? b : a }')
-        mx=$(awk -v a="$mx" -v b="$(cmp "$js" max_abs)" 'BEGIN { print (b + 0 > a + 0) ? b : a }')
+        mx=$(awk -v a="$mx" -v b="$(compare_field "$js" max_abs)" 'BEGIN { print (b + 0 > a + 0) ? b : a }')
     done
     awk -v n="$name" -v be="$BACKEND" -v s="$STRUCT" -v f="$2" -v st="$3" -v e="$4" \
         -v ms="$($field "$WORK/$tag.json" ms_mean)" -v sum="$sum" -v k="$ERR_FRAMES" -v low="$low" -v mx="$mx" \

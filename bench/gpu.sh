@@ -32,9 +32,10 @@
 # KD_BINNED_SETS (where the slow binned builder runs, "nbody256 nbody512"),
 # KD_STRUCTS ("kd-shallow kd-mls32 kd-mls128"), KD_REPS (3), KD_FRAMES (12),
 # ERR (1: (e), bench/error.sh with BACKEND=cuda on ERR_SET, default the first
-# set, at ERR_SIZE, default 512x512), TUNE (1: also A/B the renderer's knobs ESSBENCH_CUDA_BLOCK and
-# ESSBENCH_CUDA_SMEM_TF on TUNE_SET, default the first set, 12 frames, for
-# TUNE_STRUCTS, default "naive grid"), DATA_DIR (out/bench-data).
+# set, at ERR_SIZE, default 512x512), TUNE (1: also A/B the renderer's knobs ESSBENCH_CUDA_BLOCK,
+# ESSBENCH_CUDA_SMEM_TF and ESSBENCH_CUDA_BATCH over TUNE_BLOCKS (default "128 256"), TUNE_SMEM ("0 1")
+# and TUNE_BATCHES ("8") on TUNE_SET, default the first set, 12 frames, for TUNE_STRUCTS, default
+# "naive grid"), DATA_DIR (out/bench-data).
 set -euo pipefail
 OUTDIR=${1:-out/bench-gpu}
 BUILD=${BUILD:-build}
@@ -287,21 +288,29 @@ if [ "${TUNE:-0}" = 1 ]; then
     set1=${TUNE_SET:-${SETS%% *}}
     set_info "$set1"
     tvol=$vol ttf=$tf
-    tune_table="| $set1 | structure | filter | block | smem TF | ms/frame |
-|---|---|---|---|---|---|"
+    tune_table="| $set1 | structure | filter | block | smem TF | batch | ms/frame | samples/frame |
+|---|---|---|---|---|---|---|---|"
     for s in ${TUNE_STRUCTS:-naive grid}; do
         tbopt=()
         [ "$(build_backend "$s")" = omp ] && tbopt=(--build-backend omp)
         for f in $FILTERS; do
-            for blk in 128 256; do
-                for stf in 0 1; do
-                    js="$WORK/tune-$s-$f-$blk-$stf.json"
-                    ESSBENCH_CUDA_BLOCK=$blk ESSBENCH_CUDA_SMEM_TF=$stf "$ESS" run --backend cuda \
-                        ${tbopt[@]+"${tbopt[@]}"} --filter "$f" \
-                        --volume "$tvol" --tf "$ttf" --structure "$s" --size "$SIZE" --frames 12 \
-                        ${extra[@]+"${extra[@]}"} --stats "$js" >/dev/null
-                    tune_table="$tune_table
-| | $s | $f | $blk | $stf | $(printf %.3f "$($field "$js" ms_mean)") |"
+            for blk in ${TUNE_BLOCKS:-128 256}; do
+                for stf in ${TUNE_SMEM:-0 1}; do
+                    for bat in ${TUNE_BATCHES:-8}; do
+                        js="$WORK/tune-$s-$f-$blk-$stf-$bat.json"
+                        if ESSBENCH_CUDA_BLOCK=$blk ESSBENCH_CUDA_SMEM_TF=$stf ESSBENCH_CUDA_BATCH=$bat \
+                            "$ESS" run --backend cuda ${tbopt[@]+"${tbopt[@]}"} --filter "$f" \
+                            --volume "$tvol" --tf "$ttf" --structure "$s" --size "$SIZE" --frames 12 \
+                            ${extra[@]+"${extra[@]}"} --stats "$js"; then
+                            ms=$(printf %.3f "$($field "$js" ms_mean)")
+                            row="| | $s | $f | $blk | $stf | $bat | $ms | $($field "$js" samples_per_frame) |"
+                        else
+                            row="| | $s | $f | $blk | $stf | $bat | FAILED (bench.log) | |"
+                        fi
+                        echo "TUNE $row"
+                        tune_table="$tune_table
+$row"
+                    done
                 done
             done
         done

@@ -424,6 +424,74 @@ static void test_tree_images(void **state)
     }
 }
 
+/* ---- the batched traversal takes the one-phase loop's samples -------------- */
+
+/* ESSBENCH_CUDA_BATCH only changes when a ray marches the leaves it found
+ * (0: each as it is reached; b: b leaves at a time), never which samples it
+ * takes or in which order: the image and the sample count of every batch
+ * size equal the one-phase loop's bit for bit, for trees, LBVHs and
+ * hybrids, both filters. Batch 1 and 3 put batch ends inside most rays,
+ * 16 is the largest. */
+static void test_batch_sizes(void **state)
+{
+    (void)state;
+    const ess_backend_v1 *gpu = cuda_or_skip(), *cpu = omp();
+    static const char *const batches[] = {"0", "1", "3", "16", NULL}; /* NULL: unset, the default */
+    const size_t nb = sizeof batches / sizeof batches[0];
+    const size_t cases[] = {0, 3};
+    for (size_t ci = 0; ci < sizeof cases / sizeof cases[0]; ci++) {
+        const size_t c = cases[ci];
+        void *buf = make_voxels(image_cases[c].dims, image_cases[c].type, image_cases[c].pat, 1800 + c);
+        ess_volume vol;
+        wrap_volume(buf, image_cases[c].dims, image_cases[c].type, &vol);
+        ess_tf tf;
+        make_tf(vol.value_min, vol.value_max, 1810 + c, 1, &tf);
+        void *cc = open_ctx(cpu, &vol, &tf, ESS_FILTER_SW), *gb = open_ctx(gpu, &vol, &tf, ESS_FILTER_SW);
+        for (size_t s = 0; s < NSTRUCTS; s++) {
+            ess_accel acc;
+            build_ok(structures[s].on_gpu ? gpu : cpu, structures[s].on_gpu ? gb : cc, &structures[s].bp, &acc, NULL);
+            for (int f = 0; f < 2; f++) {
+                float *ref[NVIEWS] = {0};
+                uint64_t ref_samples[NVIEWS] = {0};
+                for (size_t b = 0; b < nb; b++) {
+                    if (batches[b]) setenv("ESSBENCH_CUDA_BATCH", batches[b], 1);
+                    else unsetenv("ESSBENCH_CUDA_BATCH");
+                    void *g = open_ctx(gpu, &vol, &tf, f ? ESS_FILTER_HW : ESS_FILTER_SW);
+                    ess_error err;
+                    assert_int_equal(gpu->use_accel(g, &acc, NULL, &err), ESS_OK);
+                    for (size_t v = 0; v < NVIEWS; v++) {
+                        uint64_t sg;
+                        float *img = render_view(gpu, g, &vol, views[v].w, views[v].h, views[v].frame,
+                                                 views[v].frames, views[v].elev, image_cases[c].step, &sg);
+                        if (b == 0) {
+                            ref[v] = img;
+                            ref_samples[v] = sg;
+                            continue;
+                        }
+                        const size_t bytes = (size_t)views[v].w * views[v].h * 4 * sizeof(float);
+                        if (sg != ref_samples[v] || memcmp(img, ref[v], bytes) != 0)
+                            print_message("case %zu %s filter %d batch %s view %zu: samples %llu, one phase %llu\n", c,
+                                          structures[s].name, f, batches[b] ? batches[b] : "default", v,
+                                          (unsigned long long)sg, (unsigned long long)ref_samples[v]);
+                        assert_int_equal(sg, ref_samples[v]);
+                        assert_memory_equal(img, ref[v], bytes);
+                        free(img);
+                    }
+                    gpu->destroy(g);
+                }
+                for (size_t v = 0; v < NVIEWS; v++) free(ref[v]);
+            }
+            ess_accel_free(&acc);
+        }
+        unsetenv("ESSBENCH_CUDA_BATCH");
+        cpu->destroy(cc);
+        gpu->destroy(gb);
+        ess_tf_free(&tf);
+        ess_volume_close(&vol);
+        free(buf);
+    }
+}
+
 /* ---- a tree deeper than the small stack ----------------------------------- */
 
 /* A comb along x: inner node k covers [k, X) and splits off the slab
@@ -474,7 +542,7 @@ static void test_deep_tree(void **state)
     wrap_volume(buf, d, ESS_VOXEL_U8, &vol);
     ess_tf tf;
     make_tf(vol.value_min, vol.value_max, 92, 1, &tf);
-    void *cg = open_ctx(gpu, &vol, &tf, ESS_FILTER_SW), *cc = open_ctx(cpu, &vol, &tf, ESS_FILTER_SW);
+    void *cc = open_ctx(cpu, &vol, &tf, ESS_FILTER_SW);
     ess_accel acc;
     memset(&acc, 0, sizeof acc);
     acc.kind = ESS_STRUCT_KD;
@@ -482,32 +550,40 @@ static void test_deep_tree(void **state)
     const int32_t dims[3] = {150, 24, 20};
     ess_error err;
     assert_int_equal(ess_hierarchy_check(&acc.tree, dims, &err), ESS_OK);
-    for (size_t v = 0; v < NVIEWS; v++) {
-        const uint32_t W = views[v].w, H = views[v].h;
-        uint64_t sn, sk, sc;
+    /* the one-phase traversal and the default batched one */
+    for (int batched = 0; batched < 2; batched++) {
+        if (batched) unsetenv("ESSBENCH_CUDA_BATCH");
+        else setenv("ESSBENCH_CUDA_BATCH", "0", 1);
+        void *cg = open_ctx(gpu, &vol, &tf, ESS_FILTER_SW);
+        for (size_t v = 0; v < NVIEWS; v++) {
+            const uint32_t W = views[v].w, H = views[v].h;
+            uint64_t sn, sk, sc;
+            assert_int_equal(gpu->use_accel(cg, NULL, NULL, &err), ESS_OK);
+            float *naive = render_view(gpu, cg, &vol, W, H, views[v].frame, views[v].frames, views[v].elev, 0.5f, &sn);
+            assert_int_equal(gpu->use_accel(cg, &acc, NULL, &err), ESS_OK);
+            float *kimg = render_view(gpu, cg, &vol, W, H, views[v].frame, views[v].frames, views[v].elev, 0.5f, &sk);
+            assert_int_equal(cpu->use_accel(cc, &acc, NULL, &err), ESS_OK);
+            float *cimg = render_view(cpu, cc, &vol, W, H, views[v].frame, views[v].frames, views[v].elev, 0.5f, &sc);
+            img_diff dn = diff_images(naive, kimg, (size_t)W * H), dc = diff_images(cimg, kimg, (size_t)W * H);
+            if (dn.identical < 0.9999 || sk != sc)
+                print_message("comb batched %d view %zu: identical %.6f, samples gpu %llu cpu %llu naive %llu\n", batched,
+                              v, dn.identical, (unsigned long long)sk, (unsigned long long)sc,
+                              (unsigned long long)sn);
+            assert_true(dn.identical >= 0.9999);
+            assert_true(dn.max_abs <= 1.0 / 255.0);
+            assert_int_equal(sk, sc);
+            assert_true(dc.max_abs <= 2.0 / 255.0);
+            assert_true(dc.rmse <= 1e-3);
+            free(naive);
+            free(kimg);
+            free(cimg);
+        }
         assert_int_equal(gpu->use_accel(cg, NULL, NULL, &err), ESS_OK);
-        float *naive = render_view(gpu, cg, &vol, W, H, views[v].frame, views[v].frames, views[v].elev, 0.5f, &sn);
-        assert_int_equal(gpu->use_accel(cg, &acc, NULL, &err), ESS_OK);
-        float *kimg = render_view(gpu, cg, &vol, W, H, views[v].frame, views[v].frames, views[v].elev, 0.5f, &sk);
-        assert_int_equal(cpu->use_accel(cc, &acc, NULL, &err), ESS_OK);
-        float *cimg = render_view(cpu, cc, &vol, W, H, views[v].frame, views[v].frames, views[v].elev, 0.5f, &sc);
-        img_diff dn = diff_images(naive, kimg, (size_t)W * H), dc = diff_images(cimg, kimg, (size_t)W * H);
-        if (dn.identical < 0.9999 || sk != sc)
-            print_message("comb view %zu: identical %.6f, samples gpu %llu cpu %llu naive %llu\n", v, dn.identical,
-                          (unsigned long long)sk, (unsigned long long)sc, (unsigned long long)sn);
-        assert_true(dn.identical >= 0.9999);
-        assert_true(dn.max_abs <= 1.0 / 255.0);
-        assert_int_equal(sk, sc);
-        assert_true(dc.max_abs <= 2.0 / 255.0);
-        assert_true(dc.rmse <= 1e-3);
-        free(naive);
-        free(kimg);
-        free(cimg);
+        gpu->destroy(cg);
     }
-    assert_int_equal(gpu->use_accel(cg, NULL, NULL, &err), ESS_OK);
+    unsetenv("ESSBENCH_CUDA_BATCH");
     assert_int_equal(cpu->use_accel(cc, NULL, NULL, &err), ESS_OK);
     ess_accel_free(&acc);
-    gpu->destroy(cg);
     cpu->destroy(cc);
     ess_tf_free(&tf);
     ess_volume_close(&vol);
@@ -604,6 +680,7 @@ int main(void)
         cmocka_unit_test(test_lbvh_small),
         cmocka_unit_test(test_lbvh_own_tree),
         cmocka_unit_test(test_tree_images),
+        cmocka_unit_test(test_batch_sizes),
         cmocka_unit_test(test_deep_tree),
         cmocka_unit_test(test_refusals),
     };

@@ -32,15 +32,16 @@ struct render_args {
     ess_cuda_march m;
     ess_cuda_grid_view g;      /* GRID, HYBRID */
     const ess_node *nodes;     /* TREE, HYBRID; NULL: the empty tree */
+    int batch;                 /* TREE, HYBRID: leaves per march (0: one phase) */
     float4 *out;
     unsigned long long *samples;
 };
 
-/* Traversals (a kernel's TRAV); trees with their stack size. */
-enum { TRAV_NAIVE, TRAV_GRID, TRAV_TREE64, TRAV_TREE256, TRAV_HYBRID64, TRAV_HYBRID256 };
-#define TRAV_STACK(T) ((T) == TRAV_TREE64 || (T) == TRAV_HYBRID64 ? 64 : 256)
+/* Traversals (a kernel's TRAV). Trees also take their stack size (64 or
+ * 256) and whether they march leaf by leaf or in batches of spans. */
+enum { TRAV_NAIVE, TRAV_GRID, TRAV_TREE, TRAV_HYBRID };
 
-template <class S, int TRAV, bool SMEM_TF>
+template <class S, int TRAV, int STACK, bool BATCHED, bool SMEM_TF>
 __global__ void __launch_bounds__(RD_MAX_THREADS, 4) render_kernel(S sample, render_args a)
 {
     extern __shared__ float2 tf_pairs[];
@@ -64,12 +65,38 @@ __global__ void __launch_bounds__(RD_MAX_THREADS, 4) render_kernel(S sample, ren
         if (ess_ray_box(&r, lo, a.cam.dims, &t0, &t1)) {
             if constexpr (TRAV == TRAV_GRID) {
                 ess_cuda_march_grid(sample, tf, a.m, a.g, r, t0, t1, acc, n);
-            } else if constexpr (TRAV == TRAV_TREE64 || TRAV == TRAV_TREE256) {
+            } else if constexpr (TRAV == TRAV_TREE && BATCHED) {
+                /* the batch's samples in one loop, a sample per iteration */
+                auto march = [&](const ess_cuda_span *sp, int count) -> int {
+                    int i = 0;
+                    int32_t k = sp[0].k_lo, k_hi = sp[0].k_hi;
+                    for (;;) {
+                        if (ess_cuda_march_one(sample, tf, a.m, r, t0, k, acc, n)) return 1;
+                        if (++k < k_hi) continue;
+                        if (++i == count) return 0;
+                        k = sp[i].k_lo;
+                        k_hi = sp[i].k_hi;
+                    }
+                };
+                ess_cuda_trace_tree_batched<STACK, ESS_CUDA_MAX_BATCH>(a.nodes, r, t0, t1, a.m.dt, a.batch, march);
+            } else if constexpr (TRAV == TRAV_HYBRID && BATCHED) {
+                /* the batch's leaves walked through the cells in one loop */
+                auto march = [&](const ess_cuda_span *sp, int count) -> int {
+                    int i = 0;
+                    auto next = [&](ess_cuda_span &s) -> bool {
+                        if (i == count) return false;
+                        s = sp[i++];
+                        return true;
+                    };
+                    return ess_cuda_walk_spans(sample, tf, a.m, a.g, r, t0, next, acc, n);
+                };
+                ess_cuda_trace_tree_batched<STACK, ESS_CUDA_MAX_BATCH>(a.nodes, r, t0, t1, a.m.dt, a.batch, march);
+            } else if constexpr (TRAV == TRAV_TREE) {
                 auto leaf = [&](float, float, float, int32_t k0, int32_t k1) -> int {
                     return ess_cuda_march_range(sample, tf, a.m, r, t0, k0, k1, acc, n);
                 };
-                ess_cuda_trace_tree<TRAV_STACK(TRAV)>(a.nodes, r, t0, t1, a.m.dt, leaf);
-            } else if constexpr (TRAV == TRAV_HYBRID64 || TRAV == TRAV_HYBRID256) {
+                ess_cuda_trace_tree<STACK>(a.nodes, r, t0, t1, a.m.dt, leaf);
+            } else if constexpr (TRAV == TRAV_HYBRID) {
                 /* the cells inside the leaf's widened interval, clipped to
                  * the volume's (render.c's trace_tree with a grid) */
                 auto leaf = [&](float ta, float tb, float eps, int32_t k0, int32_t k1) -> int {
@@ -77,7 +104,7 @@ __global__ void __launch_bounds__(RD_MAX_THREADS, 4) render_kernel(S sample, ren
                     return ess_cuda_walk_cells(sample, tf, a.m, a.g, r, t0, ea > t0 ? ea : t0, eb < t1 ? eb : t1, k0,
                                                k1, acc, n);
                 };
-                ess_cuda_trace_tree<TRAV_STACK(TRAV)>(a.nodes, r, t0, t1, a.m.dt, leaf);
+                ess_cuda_trace_tree<STACK>(a.nodes, r, t0, t1, a.m.dt, leaf);
             } else {
                 ess_cuda_march_range(sample, tf, a.m, r, t0, 0, ess_lattice_first(t1, t0, a.m.dt), acc, n);
             }
@@ -90,7 +117,7 @@ __global__ void __launch_bounds__(RD_MAX_THREADS, 4) render_kernel(S sample, ren
     if (lane == 0 && s) atomicAdd(a.samples, s);
 }
 
-template <class S, int TRAV>
+template <class S, int TRAV, int STACK, bool BATCHED>
 static void launch_trav(ess_cuda_ctx *c, const S &s, const render_args &a)
 {
     unsigned threads = c->render_block;
@@ -98,20 +125,31 @@ static void launch_trav(ess_cuda_ctx *c, const S &s, const render_args &a)
     dim3 blocks((a.cam.width + RD_BX - 1) / RD_BX, (a.cam.height + rows - 1) / rows, 1);
     bool smem = c->smem_tf && a.m.lut.entries <= ESS_TF_SHARED_MAX_ENTRIES;
     size_t shm = smem ? (size_t)(a.m.lut.entries - 1u) * sizeof(float2) : 0;
-    if (smem) render_kernel<S, TRAV, true><<<blocks, threads, shm, c->stream>>>(s, a);
-    else render_kernel<S, TRAV, false><<<blocks, threads, 0, c->stream>>>(s, a);
+    if (smem) render_kernel<S, TRAV, STACK, BATCHED, true><<<blocks, threads, shm, c->stream>>>(s, a);
+    else render_kernel<S, TRAV, STACK, BATCHED, false><<<blocks, threads, 0, c->stream>>>(s, a);
+}
+
+template <class S, int TRAV>
+static void launch_tree(ess_cuda_ctx *c, const S &s, const render_args &a, bool big, bool batched)
+{
+    if (big) {
+        if (batched) launch_trav<S, TRAV, 256, true>(c, s, a);
+        else launch_trav<S, TRAV, 256, false>(c, s, a);
+    } else {
+        if (batched) launch_trav<S, TRAV, 64, true>(c, s, a);
+        else launch_trav<S, TRAV, 64, false>(c, s, a);
+    }
 }
 
 template <class S>
-static void launch_render(ess_cuda_ctx *c, const S &s, const render_args &a, int trav)
+static void launch_render(ess_cuda_ctx *c, const S &s, const render_args &a, int trav, bool big)
 {
+    const bool batched = a.batch > 0;
     switch (trav) {
-    case TRAV_GRID: launch_trav<S, TRAV_GRID>(c, s, a); break;
-    case TRAV_TREE64: launch_trav<S, TRAV_TREE64>(c, s, a); break;
-    case TRAV_TREE256: launch_trav<S, TRAV_TREE256>(c, s, a); break;
-    case TRAV_HYBRID64: launch_trav<S, TRAV_HYBRID64>(c, s, a); break;
-    case TRAV_HYBRID256: launch_trav<S, TRAV_HYBRID256>(c, s, a); break;
-    default: launch_trav<S, TRAV_NAIVE>(c, s, a); break;
+    case TRAV_GRID: launch_trav<S, TRAV_GRID, 0, false>(c, s, a); break;
+    case TRAV_TREE: launch_tree<S, TRAV_TREE>(c, s, a, big, batched); break;
+    case TRAV_HYBRID: launch_tree<S, TRAV_HYBRID>(c, s, a, big, batched); break;
+    default: launch_trav<S, TRAV_NAIVE, 0, false>(c, s, a); break;
     }
 }
 
@@ -312,8 +350,8 @@ ess_status ess_cuda_render(void *ctx, const ess_camera *cam, const ess_render_pa
     const bool big = c->use_stack > 64;
     int trav = TRAV_NAIVE;
     if (kind == ESS_STRUCT_GRID) trav = TRAV_GRID;
-    else if (kind == ESS_STRUCT_KD || kind == ESS_STRUCT_LBVH) trav = big ? TRAV_TREE256 : TRAV_TREE64;
-    else if (kind == ESS_STRUCT_HYBRID) trav = big ? TRAV_HYBRID256 : TRAV_HYBRID64;
+    else if (kind == ESS_STRUCT_KD || kind == ESS_STRUCT_LBVH) trav = TRAV_TREE;
+    else if (kind == ESS_STRUCT_HYBRID) trav = TRAV_HYBRID;
     memset(&a.g, 0, sizeof a.g);
     a.nodes = NULL;
     if (kind == ESS_STRUCT_GRID || kind == ESS_STRUCT_HYBRID) {
@@ -321,7 +359,8 @@ ess_status ess_cuda_render(void *ctx, const ess_camera *cam, const ess_render_pa
         for (int i = 0; i < 3; i++) a.g.cells[i] = (int)c->use_cells[i];
         a.g.cell = (float)c->use_cell;
     }
-    if (trav >= TRAV_TREE64) a.nodes = c->d_use_nodes;
+    a.batch = c->tree_batch;
+    if (trav == TRAV_TREE || trav == TRAV_HYBRID) a.nodes = c->d_use_nodes;
     char what[64];
     snprintf(what, sizeof what, "%s render kernel", kind_name(kind));
 
@@ -330,24 +369,24 @@ ess_status ess_cuda_render(void *ctx, const ess_camera *cam, const ess_render_pa
     ESS_CU(err, cudaEventRecord(c->ev0, c->stream), "cudaEventRecord(render start)");
     if (c->filter == ESS_FILTER_HW) {
         ess_sampler_hw s = {c->tex_filter, c->hw_scale};
-        launch_render(c, s, a, trav);
+        launch_render(c, s, a, trav, big);
     } else {
         switch (c->dtype) {
         case ESS_VOXEL_U8: {
             ess_sampler_sw<unsigned char> s = {c->tex_point, {c->dims[0], c->dims[1], c->dims[2]}};
-            launch_render(c, s, a, trav);
+            launch_render(c, s, a, trav, big);
         } break;
         case ESS_VOXEL_U16: {
             ess_sampler_sw<unsigned short> s = {c->tex_point, {c->dims[0], c->dims[1], c->dims[2]}};
-            launch_render(c, s, a, trav);
+            launch_render(c, s, a, trav, big);
         } break;
         case ESS_VOXEL_I16: {
             ess_sampler_sw<short> s = {c->tex_point, {c->dims[0], c->dims[1], c->dims[2]}};
-            launch_render(c, s, a, trav);
+            launch_render(c, s, a, trav, big);
         } break;
         default: {
             ess_sampler_sw<float> s = {c->tex_point, {c->dims[0], c->dims[1], c->dims[2]}};
-            launch_render(c, s, a, trav);
+            launch_render(c, s, a, trav, big);
         } break;
         }
     }

@@ -134,4 +134,89 @@ __device__ __forceinline__ void ess_cuda_trace_tree(const ess_node *nodes, const
     }
 }
 
+/* The same traversal in two phases that alternate: collect the spans of up
+ * to `batch` leaves (<= MAXB) with new samples, one node per iteration,
+ * then hand them to march(spans, count), which returns 1 when the ray
+ * terminated. Each span is a leaf's widened slab interval clipped to the
+ * volume's [t0, t1] and its new samples [k_lo, k_hi) (non-empty).
+ *
+ * Why: in the one-phase loop above, the lanes of a warp reach their leaves
+ * at different iterations (neighbouring rays pass different numbers of
+ * inner nodes of a deep tree), and every lane's leaf is marched while the
+ * others wait, so a warp pays for the sum of its lanes' leaves rather than
+ * the largest. Collected first, the spans of all lanes are marched side by
+ * side. Same nodes, same order, same cursor: the same samples. */
+template <int STACK, int MAXB, class MARCH>
+__device__ __forceinline__ void ess_cuda_trace_tree_batched(const ess_node *nodes, const ess_ray &r, float t0,
+                                                            float t1, float dt, int batch, MARCH &march)
+{
+    if (!nodes) return;
+    float inv[3];
+#pragma unroll
+    for (int a = 0; a < 3; a++) inv[a] = r.d[a] != 0.0f ? __fdiv_rn(1.0f, r.d[a]) : 0.0f;
+    const float eps = __fmul_rn(1e-4f, dt);
+    const int32_t k_end = ess_lattice_first(t1, t0, dt);
+    int32_t cursor = 0;
+    uint32_t stack[STACK];
+    int sp = 0;
+    ess_cuda_span spans[MAXB];
+
+    ess_cuda_node root = ess_cuda_node_load(nodes, 0);
+    float ta, tb;
+    if (!ess_cuda_ray_box(r, inv, root.lo, root.hi, ta, tb)) return;
+    uint32_t fc = root.first_child;
+    bool more = true;
+    while (more) {
+        int count = 0;
+        while (count < batch) {
+            bool pop = true;
+            if (fc == 0) {
+                const float ea = __fsub_rn(ta, eps), eb = __fadd_rn(tb, eps);
+                int32_t k0 = ess_lattice_first(ea, t0, dt);
+                int32_t k1 = ess_lattice_first(eb, t0, dt);
+                k0 = k0 < cursor ? cursor : k0;
+                k1 = k1 > k_end ? k_end : k1;
+                if (k1 > k0) {
+                    cursor = k1;
+                    spans[count].from = ea > t0 ? ea : t0;
+                    spans[count].to = eb < t1 ? eb : t1;
+                    spans[count].k_lo = k0;
+                    spans[count].k_hi = k1;
+                    count++;
+                }
+            } else {
+                const ess_cuda_node c0 = ess_cuda_node_load(nodes, fc), c1 = ess_cuda_node_load(nodes, fc + 1u);
+                float e0, x0, e1, x1;
+                const bool h0 = ess_cuda_ray_box(r, inv, c0.lo, c0.hi, e0, x0) && x0 >= t0;
+                const bool h1 = ess_cuda_ray_box(r, inv, c1.lo, c1.hi, e1, x1) && x1 >= t0;
+                if (h0 || h1) {
+                    const bool one = h0 && h1 ? e1 < e0 : h1;
+                    if (h0 && h1 && sp < STACK) stack[sp++] = fc + (one ? 0u : 1u);
+                    ta = one ? e1 : e0;
+                    tb = one ? x1 : x0;
+                    fc = one ? c1.first_child : c0.first_child;
+                    pop = false;
+                }
+            }
+            if (pop) {
+                /* the most recent far child; a leaf gets its interval */
+                bool found = false;
+                while (sp > 0) {
+                    const ess_cuda_node n = ess_cuda_node_load(nodes, stack[--sp]);
+                    fc = n.first_child;
+                    if (fc != 0 || ess_cuda_ray_box(r, inv, n.lo, n.hi, ta, tb)) {
+                        found = true;
+                        break;
+                    }
+                }
+                if (!found) {
+                    more = false;
+                    break;
+                }
+            }
+        }
+        if (count && march(spans, count)) return;
+    }
+}
+
 #endif

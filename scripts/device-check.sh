@@ -19,7 +19,9 @@
 # TESTS=cuda runs only the unit-test binaries build/tests/test_* (GPU tests
 # enabled; no CLI tests; each under TEST_TIMEOUT seconds, default 300), and with SANITIZE=1 once
 # more under compute-sanitizer (sanitize.log); SETS, FILTERS, STRUCTS, FRAMES,
-# SIZE, STEP, CELL, DENSE, DENSE_SIZES, TUNE pass to bench/gpu.sh.
+# SIZE, STEP, CELL, DENSE, DENSE_SIZES, TUNE pass to bench/gpu.sh. TEST_ONLY (names, e.g.
+# "test_cuda_tree") limits TESTS=cuda to those binaries. PROFILE=1 then runs bench/gpu-profile.sh
+# (Nsight Compute; its PROF_* variables pass through).
 set -uo pipefail
 OUTDIR=${1:?usage: scripts/device-check.sh OUTDIR}
 cd "$(dirname "$0")/.."
@@ -88,6 +90,7 @@ if [ "${TESTS:-1}" = cuda ]; then
     # Every unit-test binary: the structure tests (kd, lbvh, hybrid) render
     # on CUDA too.
     for t in "${tests[@]}"; do
+        [ -n "${TEST_ONLY:-}" ] && ! [[ " $TEST_ONLY " == *" $(basename "$t") "* ]] && continue
         echo "== $t"
         ESSBENCH_PLUGIN_PATH=$BUILD timeout "${TEST_TIMEOUT:-300}" "$t" || { e=$?; rc=1; echo "== $t: exit $e"; }
     done >"$OUTDIR/tests.log" 2>&1
@@ -125,6 +128,11 @@ fi
 if [ "${BENCH:-1}" != 0 ]; then
     BUILD=$BUILD bench/gpu.sh "$OUTDIR" >"$OUTDIR/bench.log" 2>&1 || { rc=1; echo "device-check: bench failed:"; tail -20 "$OUTDIR/bench.log"; }
     sed -n '/^| /p' "$OUTDIR/bench.log"
+fi
+if [ "${PROFILE:-0}" = 1 ]; then
+    BUILD=$BUILD bench/gpu-profile.sh "$OUTDIR" >"$OUTDIR/profile.log" 2>&1 ||
+        { rc=1; echo "device-check: profile failed"; }
+    grep '^PROF' "$OUTDIR/profile.log" || tail -20 "$OUTDIR/profile.log"
 fi
 for w in work work-error; do
     [ -d "$OUTDIR/$w" ] && tar -czf "$OUTDIR/$w.tgz" -C "$OUTDIR" "$w" && rm -rf "${OUTDIR:?}/$w"

@@ -36,7 +36,7 @@ static inline uint32_t ess_cuda_lin_pitch(uint64_t dx) { return (uint32_t)((dx +
  * collects before marching them (ESSBENCH_CUDA_BATCH; 0: march each leaf
  * as it is reached), and the most it may. */
 #define ESS_CUDA_MAX_BATCH 16
-#define ESS_CUDA_DEFAULT_BATCH 8
+#define ESS_CUDA_DEFAULT_BATCH 1
 
 typedef struct ess_cuda_grid {
     uint32_t cell;            /* 0: no grid */

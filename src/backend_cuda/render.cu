@@ -41,7 +41,7 @@ struct render_args {
  * 256) and whether they march leaf by leaf or in batches of spans. */
 enum { TRAV_NAIVE, TRAV_GRID, TRAV_TREE, TRAV_HYBRID };
 
-template <class S, int TRAV, int STACK, bool BATCHED, bool SMEM_TF>
+template <class S, int TRAV, int STACK, int MAXB, bool SMEM_TF>
 __global__ void __launch_bounds__(RD_MAX_THREADS, 4) render_kernel(S sample, render_args a)
 {
     extern __shared__ float2 tf_pairs[];
@@ -65,9 +65,11 @@ __global__ void __launch_bounds__(RD_MAX_THREADS, 4) render_kernel(S sample, ren
         if (ess_ray_box(&r, lo, a.cam.dims, &t0, &t1)) {
             if constexpr (TRAV == TRAV_GRID) {
                 ess_cuda_march_grid(sample, tf, a.m, a.g, r, t0, t1, acc, n);
-            } else if constexpr (TRAV == TRAV_TREE && BATCHED) {
+            } else if constexpr (TRAV == TRAV_TREE && MAXB > 0) {
                 /* the batch's samples in one loop, a sample per iteration */
                 auto march = [&](const ess_cuda_span *sp, int count) -> int {
+                    if constexpr (MAXB == 1)
+                        return ess_cuda_march_range(sample, tf, a.m, r, t0, sp[0].k_lo, sp[0].k_hi, acc, n);
                     int i = 0;
                     int32_t k = sp[0].k_lo, k_hi = sp[0].k_hi;
                     for (;;) {
@@ -78,10 +80,13 @@ __global__ void __launch_bounds__(RD_MAX_THREADS, 4) render_kernel(S sample, ren
                         k_hi = sp[i].k_hi;
                     }
                 };
-                ess_cuda_trace_tree_batched<STACK, ESS_CUDA_MAX_BATCH>(a.nodes, r, t0, t1, a.m.dt, a.batch, march);
-            } else if constexpr (TRAV == TRAV_HYBRID && BATCHED) {
+                ess_cuda_trace_tree_batched<STACK, MAXB>(a.nodes, r, t0, t1, a.m.dt, a.batch, march);
+            } else if constexpr (TRAV == TRAV_HYBRID && MAXB > 0) {
                 /* the batch's leaves walked through the cells in one loop */
                 auto march = [&](const ess_cuda_span *sp, int count) -> int {
+                    if constexpr (MAXB == 1)
+                        return ess_cuda_walk_cells(sample, tf, a.m, a.g, r, t0, sp[0].from, sp[0].to, sp[0].k_lo,
+                                                   sp[0].k_hi, acc, n);
                     int i = 0;
                     auto next = [&](ess_cuda_span &s) -> bool {
                         if (i == count) return false;
@@ -90,7 +95,7 @@ __global__ void __launch_bounds__(RD_MAX_THREADS, 4) render_kernel(S sample, ren
                     };
                     return ess_cuda_walk_spans(sample, tf, a.m, a.g, r, t0, next, acc, n);
                 };
-                ess_cuda_trace_tree_batched<STACK, ESS_CUDA_MAX_BATCH>(a.nodes, r, t0, t1, a.m.dt, a.batch, march);
+                ess_cuda_trace_tree_batched<STACK, MAXB>(a.nodes, r, t0, t1, a.m.dt, a.batch, march);
             } else if constexpr (TRAV == TRAV_TREE) {
                 auto leaf = [&](float, float, float, int32_t k0, int32_t k1) -> int {
                     return ess_cuda_march_range(sample, tf, a.m, r, t0, k0, k1, acc, n);
@@ -117,7 +122,7 @@ __global__ void __launch_bounds__(RD_MAX_THREADS, 4) render_kernel(S sample, ren
     if (lane == 0 && s) atomicAdd(a.samples, s);
 }
 
-template <class S, int TRAV, int STACK, bool BATCHED>
+template <class S, int TRAV, int STACK, int MAXB>
 static void launch_trav(ess_cuda_ctx *c, const S &s, const render_args &a)
 {
     unsigned threads = c->render_block;
@@ -125,31 +130,35 @@ static void launch_trav(ess_cuda_ctx *c, const S &s, const render_args &a)
     dim3 blocks((a.cam.width + RD_BX - 1) / RD_BX, (a.cam.height + rows - 1) / rows, 1);
     bool smem = c->smem_tf && a.m.lut.entries <= ESS_TF_SHARED_MAX_ENTRIES;
     size_t shm = smem ? (size_t)(a.m.lut.entries - 1u) * sizeof(float2) : 0;
-    if (smem) render_kernel<S, TRAV, STACK, BATCHED, true><<<blocks, threads, shm, c->stream>>>(s, a);
-    else render_kernel<S, TRAV, STACK, BATCHED, false><<<blocks, threads, 0, c->stream>>>(s, a);
+    if (smem) render_kernel<S, TRAV, STACK, MAXB, true><<<blocks, threads, shm, c->stream>>>(s, a);
+    else render_kernel<S, TRAV, STACK, MAXB, false><<<blocks, threads, 0, c->stream>>>(s, a);
+}
+
+/* MAXB: 0 the one-phase loop, 1 one span at a time (in registers), else
+ * up to ESS_CUDA_MAX_BATCH spans (in local memory). */
+template <class S, int TRAV, int STACK>
+static void launch_batch(ess_cuda_ctx *c, const S &s, const render_args &a)
+{
+    if (a.batch == 0) launch_trav<S, TRAV, STACK, 0>(c, s, a);
+    else if (a.batch == 1) launch_trav<S, TRAV, STACK, 1>(c, s, a);
+    else launch_trav<S, TRAV, STACK, ESS_CUDA_MAX_BATCH>(c, s, a);
 }
 
 template <class S, int TRAV>
-static void launch_tree(ess_cuda_ctx *c, const S &s, const render_args &a, bool big, bool batched)
+static void launch_tree(ess_cuda_ctx *c, const S &s, const render_args &a, bool big)
 {
-    if (big) {
-        if (batched) launch_trav<S, TRAV, 256, true>(c, s, a);
-        else launch_trav<S, TRAV, 256, false>(c, s, a);
-    } else {
-        if (batched) launch_trav<S, TRAV, 64, true>(c, s, a);
-        else launch_trav<S, TRAV, 64, false>(c, s, a);
-    }
+    if (big) launch_batch<S, TRAV, 256>(c, s, a);
+    else launch_batch<S, TRAV, 64>(c, s, a);
 }
 
 template <class S>
 static void launch_render(ess_cuda_ctx *c, const S &s, const render_args &a, int trav, bool big)
 {
-    const bool batched = a.batch > 0;
     switch (trav) {
-    case TRAV_GRID: launch_trav<S, TRAV_GRID, 0, false>(c, s, a); break;
-    case TRAV_TREE: launch_tree<S, TRAV_TREE>(c, s, a, big, batched); break;
-    case TRAV_HYBRID: launch_tree<S, TRAV_HYBRID>(c, s, a, big, batched); break;
-    default: launch_trav<S, TRAV_NAIVE, 0, false>(c, s, a); break;
+    case TRAV_GRID: launch_trav<S, TRAV_GRID, 0, 0>(c, s, a); break;
+    case TRAV_TREE: launch_tree<S, TRAV_TREE>(c, s, a, big); break;
+    case TRAV_HYBRID: launch_tree<S, TRAV_HYBRID>(c, s, a, big); break;
+    default: launch_trav<S, TRAV_NAIVE, 0, 0>(c, s, a); break;
     }
 }
 

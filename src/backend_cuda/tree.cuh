@@ -168,7 +168,8 @@ __device__ __forceinline__ void ess_cuda_trace_tree_batched(const ess_node *node
     bool more = true;
     while (more) {
         int count = 0;
-        while (count < batch) {
+        /* MAXB 1: one span, in registers (the index is then always 0) */
+        while (count < (MAXB == 1 ? 1 : batch)) {
             bool pop = true;
             if (fc == 0) {
                 const float ea = __fsub_rn(ta, eps), eb = __fadd_rn(tb, eps);
@@ -178,10 +179,11 @@ __device__ __forceinline__ void ess_cuda_trace_tree_batched(const ess_node *node
                 k1 = k1 > k_end ? k_end : k1;
                 if (k1 > k0) {
                     cursor = k1;
-                    spans[count].from = ea > t0 ? ea : t0;
-                    spans[count].to = eb < t1 ? eb : t1;
-                    spans[count].k_lo = k0;
-                    spans[count].k_hi = k1;
+                    ess_cuda_span &out = spans[MAXB == 1 ? 0 : count];
+                    out.from = ea > t0 ? ea : t0;
+                    out.to = eb < t1 ? eb : t1;
+                    out.k_lo = k0;
+                    out.k_hi = k1;
                     count++;
                 }
             } else {

@@ -33,8 +33,8 @@
 # KD_STRUCTS ("kd-shallow kd-mls32 kd-mls128"), KD_REPS (3), KD_FRAMES (12),
 # ERR (1: (e), bench/error.sh with BACKEND=cuda on ERR_SET, default the first
 # set, at ERR_SIZE, default 512x512), TUNE (1: also A/B the renderer's knobs ESSBENCH_CUDA_BLOCK,
-# ESSBENCH_CUDA_SMEM_TF and ESSBENCH_CUDA_BATCH over TUNE_BLOCKS (default "128 256"), TUNE_SMEM ("0 1")
-# and TUNE_BATCHES ("8") on TUNE_SET, default the first set, 12 frames, for TUNE_STRUCTS, default
+# ESSBENCH_CUDA_SMEM_TF and ESSBENCH_CUDA_TREE over TUNE_BLOCKS (default "128 256"), TUNE_SMEM ("0 1")
+# and TUNE_TREES ("warp") on TUNE_SET, default the first set, 12 frames, for TUNE_STRUCTS, default
 # "naive grid"), DATA_DIR (out/bench-data).
 set -euo pipefail
 OUTDIR=${1:-out/bench-gpu}
@@ -288,7 +288,7 @@ if [ "${TUNE:-0}" = 1 ]; then
     set1=${TUNE_SET:-${SETS%% *}}
     set_info "$set1"
     tvol=$vol ttf=$tf
-    tune_table="| $set1 | structure | filter | block | smem TF | batch | ms/frame | samples/frame |
+    tune_table="| $set1 | structure | filter | block | smem TF | tree walk | ms/frame | samples/frame |
 |---|---|---|---|---|---|---|---|"
     for s in ${TUNE_STRUCTS:-naive grid}; do
         tbopt=()
@@ -296,16 +296,16 @@ if [ "${TUNE:-0}" = 1 ]; then
         for f in $FILTERS; do
             for blk in ${TUNE_BLOCKS:-128 256}; do
                 for stf in ${TUNE_SMEM:-0 1}; do
-                    for bat in ${TUNE_BATCHES:-8}; do
-                        js="$WORK/tune-$s-$f-$blk-$stf-$bat.json"
-                        if ESSBENCH_CUDA_BLOCK=$blk ESSBENCH_CUDA_SMEM_TF=$stf ESSBENCH_CUDA_BATCH=$bat \
+                    for tw in ${TUNE_TREES:-warp}; do
+                        js="$WORK/tune-$s-$f-$blk-$stf-$tw.json"
+                        if ESSBENCH_CUDA_BLOCK=$blk ESSBENCH_CUDA_SMEM_TF=$stf ESSBENCH_CUDA_TREE=$tw \
                             "$ESS" run --backend cuda ${tbopt[@]+"${tbopt[@]}"} --filter "$f" \
                             --volume "$tvol" --tf "$ttf" --structure "$s" --size "$SIZE" --frames 12 \
                             ${extra[@]+"${extra[@]}"} --stats "$js"; then
                             ms=$(printf %.3f "$($field "$js" ms_mean)")
-                            row="| | $s | $f | $blk | $stf | $bat | $ms | $($field "$js" samples_per_frame) |"
+                            row="| | $s | $f | $blk | $stf | $tw | $ms | $($field "$js" samples_per_frame) |"
                         else
-                            row="| | $s | $f | $blk | $stf | $bat | FAILED (bench.log) | |"
+                            row="| | $s | $f | $blk | $stf | $tw | FAILED (bench.log) | |"
                         fi
                         echo "TUNE $row"
                         tune_table="$tune_table

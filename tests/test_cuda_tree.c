@@ -424,21 +424,22 @@ static void test_tree_images(void **state)
     }
 }
 
-/* ---- the batched traversal takes the one-phase loop's samples -------------- */
+/* ---- every way of walking a tree takes the same samples --------------------- */
 
-/* ESSBENCH_CUDA_BATCH only changes when a ray marches the leaves it found
- * (0: each as it is reached; b: b leaves at a time), never which samples it
- * takes or in which order: the image and the sample count of every batch
- * size equal the one-phase loop's bit for bit, for trees, LBVHs and
- * hybrids, both filters. Batch 1 and 3 put batch ends inside most rays,
- * 16 is the largest. */
-static void test_batch_sizes(void **state)
+/* ESSBENCH_CUDA_TREE only changes how the lanes of a warp walk the tree
+ * (each on its own in one loop or two phases, or the warp's rays
+ * together), never which samples a ray takes or in which order: the image
+ * and the sample count of every mode equal the one-loop mode's bit for bit,
+ * for trees, LBVHs and hybrids, both filters. Case 1's 16x16 views put
+ * rays on integer planes, where the warp walk must hand over to the lanes
+ * (no plane orders two children for a ray lying in their shared face). */
+static void test_tree_modes(void **state)
 {
     (void)state;
     const ess_backend_v1 *gpu = cuda_or_skip(), *cpu = omp();
-    static const char *const batches[] = {"0", "1", "3", "16", NULL}; /* NULL: unset, the default */
-    const size_t nb = sizeof batches / sizeof batches[0];
-    const size_t cases[] = {0, 3};
+    static const char *const modes[] = {"lane", "split", "warp", NULL}; /* NULL: unset, the default */
+    const size_t nb = sizeof modes / sizeof modes[0];
+    const size_t cases[] = {0, 1, 3};
     for (size_t ci = 0; ci < sizeof cases / sizeof cases[0]; ci++) {
         const size_t c = cases[ci];
         void *buf = make_voxels(image_cases[c].dims, image_cases[c].type, image_cases[c].pat, 1800 + c);
@@ -454,8 +455,8 @@ static void test_batch_sizes(void **state)
                 float *ref[NVIEWS] = {0};
                 uint64_t ref_samples[NVIEWS] = {0};
                 for (size_t b = 0; b < nb; b++) {
-                    if (batches[b]) setenv("ESSBENCH_CUDA_BATCH", batches[b], 1);
-                    else unsetenv("ESSBENCH_CUDA_BATCH");
+                    if (modes[b]) setenv("ESSBENCH_CUDA_TREE", modes[b], 1);
+                    else unsetenv("ESSBENCH_CUDA_TREE");
                     void *g = open_ctx(gpu, &vol, &tf, f ? ESS_FILTER_HW : ESS_FILTER_SW);
                     ess_error err;
                     assert_int_equal(gpu->use_accel(g, &acc, NULL, &err), ESS_OK);
@@ -470,8 +471,8 @@ static void test_batch_sizes(void **state)
                         }
                         const size_t bytes = (size_t)views[v].w * views[v].h * 4 * sizeof(float);
                         if (sg != ref_samples[v] || memcmp(img, ref[v], bytes) != 0)
-                            print_message("case %zu %s filter %d batch %s view %zu: samples %llu, one phase %llu\n", c,
-                                          structures[s].name, f, batches[b] ? batches[b] : "default", v,
+                            print_message("case %zu %s filter %d mode %s view %zu: samples %llu, lane %llu\n", c,
+                                          structures[s].name, f, modes[b] ? modes[b] : "default", v,
                                           (unsigned long long)sg, (unsigned long long)ref_samples[v]);
                         assert_int_equal(sg, ref_samples[v]);
                         assert_memory_equal(img, ref[v], bytes);
@@ -483,7 +484,7 @@ static void test_batch_sizes(void **state)
             }
             ess_accel_free(&acc);
         }
-        unsetenv("ESSBENCH_CUDA_BATCH");
+        unsetenv("ESSBENCH_CUDA_TREE");
         cpu->destroy(cc);
         gpu->destroy(gb);
         ess_tf_free(&tf);
@@ -550,10 +551,10 @@ static void test_deep_tree(void **state)
     const int32_t dims[3] = {150, 24, 20};
     ess_error err;
     assert_int_equal(ess_hierarchy_check(&acc.tree, dims, &err), ESS_OK);
-    /* the one-phase traversal and the default batched one */
-    for (int batched = 0; batched < 2; batched++) {
-        if (batched) unsetenv("ESSBENCH_CUDA_BATCH");
-        else setenv("ESSBENCH_CUDA_BATCH", "0", 1);
+    /* every way of walking the tree (the 256-entry stack) */
+    static const char *const modes[] = {"lane", "split", "warp"};
+    for (int m = 0; m < 3; m++) {
+        setenv("ESSBENCH_CUDA_TREE", modes[m], 1);
         void *cg = open_ctx(gpu, &vol, &tf, ESS_FILTER_SW);
         for (size_t v = 0; v < NVIEWS; v++) {
             const uint32_t W = views[v].w, H = views[v].h;
@@ -566,7 +567,7 @@ static void test_deep_tree(void **state)
             float *cimg = render_view(cpu, cc, &vol, W, H, views[v].frame, views[v].frames, views[v].elev, 0.5f, &sc);
             img_diff dn = diff_images(naive, kimg, (size_t)W * H), dc = diff_images(cimg, kimg, (size_t)W * H);
             if (dn.identical < 0.9999 || sk != sc)
-                print_message("comb batched %d view %zu: identical %.6f, samples gpu %llu cpu %llu naive %llu\n", batched,
+                print_message("comb %s view %zu: identical %.6f, samples gpu %llu cpu %llu naive %llu\n", modes[m],
                               v, dn.identical, (unsigned long long)sk, (unsigned long long)sc,
                               (unsigned long long)sn);
             assert_true(dn.identical >= 0.9999);
@@ -581,7 +582,7 @@ static void test_deep_tree(void **state)
         assert_int_equal(gpu->use_accel(cg, NULL, NULL, &err), ESS_OK);
         gpu->destroy(cg);
     }
-    unsetenv("ESSBENCH_CUDA_BATCH");
+    unsetenv("ESSBENCH_CUDA_TREE");
     assert_int_equal(cpu->use_accel(cc, NULL, NULL, &err), ESS_OK);
     ess_accel_free(&acc);
     cpu->destroy(cc);
@@ -680,7 +681,7 @@ int main(void)
         cmocka_unit_test(test_lbvh_small),
         cmocka_unit_test(test_lbvh_own_tree),
         cmocka_unit_test(test_tree_images),
-        cmocka_unit_test(test_batch_sizes),
+        cmocka_unit_test(test_tree_modes),
         cmocka_unit_test(test_deep_tree),
         cmocka_unit_test(test_refusals),
     };

@@ -94,14 +94,11 @@ static ess_status cuda_create(const ess_backend_config *cfg, void **ctx, ess_dev
     /* Tuning knobs (see render.cu); anything else keeps the default. */
     const char *blk = getenv("ESSBENCH_CUDA_BLOCK"), *stf = getenv("ESSBENCH_CUDA_SMEM_TF");
     c->render_block = blk && strcmp(blk, "256") == 0 ? 256u : 128u;
-    c->smem_tf = !(stf && strcmp(stf, "0") == 0);
-    const char *bt = getenv("ESSBENCH_CUDA_BATCH");
-    c->tree_batch = ESS_CUDA_DEFAULT_BATCH;
-    if (bt && *bt) {
-        char *end = NULL;
-        long v = strtol(bt, &end, 10);
-        if (*end == '\0' && v >= 0 && v <= ESS_CUDA_MAX_BATCH) c->tree_batch = (int)v;
-    }
+    c->smem_tf = stf && strcmp(stf, "1") == 0;
+    const char *tm = getenv("ESSBENCH_CUDA_TREE");
+    c->tree_mode = tm && strcmp(tm, "lane") == 0    ? TREE_LANE
+                   : tm && strcmp(tm, "split") == 0 ? TREE_SPLIT
+                                                    : TREE_WARP;
     const char *pk = getenv("ESSBENCH_CUDA_PACKED");
     c->classify_packed = !(pk && strcmp(pk, "0") == 0);
     snprintf(c->device_name, sizeof c->device_name, "%s", info->name);

@@ -32,11 +32,9 @@ static inline uint32_t ess_cuda_lin_pitch(uint64_t dx) { return (uint32_t)((dx +
 /* Device memory left free after the volume for the grid, masks and images. */
 #define ESS_CUDA_RESERVE_BYTES ((size_t)512 << 20)
 
-/* Tree traversal (render.cu, tree.cuh): how many leaves' spans a ray
- * collects before marching them (ESSBENCH_CUDA_BATCH; 0: march each leaf
- * as it is reached), and the most it may. */
-#define ESS_CUDA_MAX_BATCH 16
-#define ESS_CUDA_DEFAULT_BATCH 1
+/* How the lanes of a warp walk a tree (render.cu, tree.cuh;
+ * ESSBENCH_CUDA_TREE = lane | split | warp). */
+enum { TREE_LANE, TREE_SPLIT, TREE_WARP };
 
 typedef struct ess_cuda_grid {
     uint32_t cell;            /* 0: no grid */
@@ -119,7 +117,7 @@ typedef struct ess_cuda_ctx {
     int will_render;           /* 0: build only, so no texture array (linear copy only) */
     unsigned render_block;     /* threads per render block: 128 or 256 */
     int smem_tf;               /* TF alpha pairs in shared memory where they fit */
-    int tree_batch;            /* leaves collected per march (1..ESS_CUDA_MAX_BATCH); 0: one phase */
+    int tree_mode;             /* TREE_LANE, TREE_SPLIT or TREE_WARP */
     int classify_packed;       /* uint8: the four-voxels-per-thread kernel */
     char device_name[256];
     size_t total_mem;

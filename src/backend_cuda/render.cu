@@ -12,9 +12,11 @@
  * per warp.
  *
  * Tuning knobs (environment, read at create; the defaults are what
- * bench/NOTES-gpu.md measured best): ESSBENCH_CUDA_BLOCK = 128 | 256
- * threads per block, ESSBENCH_CUDA_SMEM_TF = 0 | 1 (TF alpha pairs in
- * shared memory when the table has at most ESS_TF_SHARED_MAX_ENTRIES). */
+ * bench/RESULTS.md measured best on an H100): ESSBENCH_CUDA_BLOCK = 128 |
+ * 256 threads per block, ESSBENCH_CUDA_SMEM_TF = 0 | 1 (TF alpha pairs in
+ * shared memory when the table has at most ESS_TF_SHARED_MAX_ENTRIES: a
+ * 4096-entry table takes 32 KB a block, which costs occupancy and L1),
+ * ESSBENCH_CUDA_TREE = lane | split | warp (tree.cuh). */
 #include <stdlib.h>
 #include <string.h>
 
@@ -32,16 +34,17 @@ struct render_args {
     ess_cuda_march m;
     ess_cuda_grid_view g;      /* GRID, HYBRID */
     const ess_node *nodes;     /* TREE, HYBRID; NULL: the empty tree */
-    int batch;                 /* TREE, HYBRID: leaves per march (0: one phase) */
     float4 *out;
     unsigned long long *samples;
 };
 
 /* Traversals (a kernel's TRAV). Trees also take their stack size (64 or
- * 256) and whether they march leaf by leaf or in batches of spans. */
+ * 256) and how the lanes of a warp walk them (TREE_MODE, tree.cuh): each
+ * lane on its own in one loop (TREE_LANE) or in two alternating phases
+ * (TREE_SPLIT), or the warp's rays together (TREE_WARP). */
 enum { TRAV_NAIVE, TRAV_GRID, TRAV_TREE, TRAV_HYBRID };
 
-template <class S, int TRAV, int STACK, int MAXB, bool SMEM_TF>
+template <class S, int TRAV, int STACK, int MODE, bool SMEM_TF>
 __global__ void __launch_bounds__(RD_MAX_THREADS, 4) render_kernel(S sample, render_args a)
 {
     extern __shared__ float2 tf_pairs[];
@@ -57,72 +60,51 @@ __global__ void __launch_bounds__(RD_MAX_THREADS, 4) render_kernel(S sample, ren
         tf.pairs = tf_pairs;
     }
     uint32_t n = 0;
-    if (px < a.cam.width && py < a.cam.height) {
-        ess_ray r = ess_cuda_ray(a.cam, px, py);
-        ess_cuda_acc acc = {0.0f, 0.0f, 0.0f, 0.0f};
-        const float lo[3] = {0.0f, 0.0f, 0.0f};
-        float t0, t1;
-        if (ess_ray_box(&r, lo, a.cam.dims, &t0, &t1)) {
-            if constexpr (TRAV == TRAV_GRID) {
-                ess_cuda_march_grid(sample, tf, a.m, a.g, r, t0, t1, acc, n);
-            } else if constexpr (TRAV == TRAV_TREE && MAXB > 0) {
-                /* the batch's samples in one loop, a sample per iteration */
-                auto march = [&](const ess_cuda_span *sp, int count) -> int {
-                    if constexpr (MAXB == 1)
-                        return ess_cuda_march_range(sample, tf, a.m, r, t0, sp[0].k_lo, sp[0].k_hi, acc, n);
-                    int i = 0;
-                    int32_t k = sp[0].k_lo, k_hi = sp[0].k_hi;
-                    for (;;) {
-                        if (ess_cuda_march_one(sample, tf, a.m, r, t0, k, acc, n)) return 1;
-                        if (++k < k_hi) continue;
-                        if (++i == count) return 0;
-                        k = sp[i].k_lo;
-                        k_hi = sp[i].k_hi;
-                    }
-                };
-                ess_cuda_trace_tree_batched<STACK, MAXB>(a.nodes, r, t0, t1, a.m.dt, a.batch, march);
-            } else if constexpr (TRAV == TRAV_HYBRID && MAXB > 0) {
-                /* the batch's leaves walked through the cells in one loop */
-                auto march = [&](const ess_cuda_span *sp, int count) -> int {
-                    if constexpr (MAXB == 1)
-                        return ess_cuda_walk_cells(sample, tf, a.m, a.g, r, t0, sp[0].from, sp[0].to, sp[0].k_lo,
-                                                   sp[0].k_hi, acc, n);
-                    int i = 0;
-                    auto next = [&](ess_cuda_span &s) -> bool {
-                        if (i == count) return false;
-                        s = sp[i++];
-                        return true;
-                    };
-                    return ess_cuda_walk_spans(sample, tf, a.m, a.g, r, t0, next, acc, n);
-                };
-                ess_cuda_trace_tree_batched<STACK, MAXB>(a.nodes, r, t0, t1, a.m.dt, a.batch, march);
-            } else if constexpr (TRAV == TRAV_TREE) {
-                auto leaf = [&](float, float, float, int32_t k0, int32_t k1) -> int {
-                    return ess_cuda_march_range(sample, tf, a.m, r, t0, k0, k1, acc, n);
-                };
-                ess_cuda_trace_tree<STACK>(a.nodes, r, t0, t1, a.m.dt, leaf);
-            } else if constexpr (TRAV == TRAV_HYBRID) {
-                /* the cells inside the leaf's widened interval, clipped to
-                 * the volume's (render.c's trace_tree with a grid) */
-                auto leaf = [&](float ta, float tb, float eps, int32_t k0, int32_t k1) -> int {
-                    const float ea = __fsub_rn(ta, eps), eb = __fadd_rn(tb, eps);
-                    return ess_cuda_walk_cells(sample, tf, a.m, a.g, r, t0, ea > t0 ? ea : t0, eb < t1 ? eb : t1, k0,
-                                               k1, acc, n);
-                };
-                ess_cuda_trace_tree<STACK>(a.nodes, r, t0, t1, a.m.dt, leaf);
-            } else {
-                ess_cuda_march_range(sample, tf, a.m, r, t0, 0, ess_lattice_first(t1, t0, a.m.dt), acc, n);
-            }
+    const bool in_image = px < a.cam.width && py < a.cam.height;
+    ess_ray r = ess_cuda_ray(a.cam, px, py);
+    ess_cuda_acc acc = {0.0f, 0.0f, 0.0f, 0.0f};
+    const float lo[3] = {0.0f, 0.0f, 0.0f};
+    float t0 = 0.0f, t1 = 0.0f;
+    const bool live = in_image && ess_ray_box(&r, lo, a.cam.dims, &t0, &t1);
+    /* a tree leaf's samples: marched (TREE) or walked through the cells
+     * inside the leaf's widened interval, clipped to the volume's (HYBRID,
+     * render.c's trace_tree with a grid) */
+    auto leaf = [&](float ta, float tb, float eps, int32_t k0, int32_t k1) -> int {
+        if constexpr (TRAV == TRAV_HYBRID) {
+            const float ea = __fsub_rn(ta, eps), eb = __fadd_rn(tb, eps);
+            return ess_cuda_walk_cells(sample, tf, a.m, a.g, r, t0, ea > t0 ? ea : t0, eb < t1 ? eb : t1, k0, k1,
+                                       acc, n);
+        } else {
+            return ess_cuda_march_range(sample, tf, a.m, r, t0, k0, k1, acc, n);
         }
-        a.out[(size_t)py * a.cam.width + px] = make_float4(acc.r, acc.g, acc.b, acc.a);
+    };
+    auto march = [&](const ess_cuda_span &sp) -> int {
+        if constexpr (TRAV == TRAV_HYBRID)
+            return ess_cuda_walk_cells(sample, tf, a.m, a.g, r, t0, sp.from, sp.to, sp.k_lo, sp.k_hi, acc, n);
+        else
+            return ess_cuda_march_range(sample, tf, a.m, r, t0, sp.k_lo, sp.k_hi, acc, n);
+    };
+    if constexpr ((TRAV == TRAV_TREE || TRAV == TRAV_HYBRID) && MODE == TREE_WARP) {
+        /* every lane of the warp takes part */
+        ess_cuda_trace_tree_warp<STACK>(a.nodes, r, live, t0, t1, a.m.dt, leaf);
+    } else if (live) {
+        if constexpr (TRAV == TRAV_GRID)
+            ess_cuda_march_grid(sample, tf, a.m, a.g, r, t0, t1, acc, n);
+        else if constexpr ((TRAV == TRAV_TREE || TRAV == TRAV_HYBRID) && MODE == TREE_SPLIT)
+            ess_cuda_trace_tree_split<STACK>(a.nodes, r, t0, t1, a.m.dt, march);
+        else if constexpr (TRAV == TRAV_TREE || TRAV == TRAV_HYBRID)
+            ess_cuda_trace_tree<STACK>(a.nodes, r, t0, t1, a.m.dt, leaf);
+        else
+            ess_cuda_march_range(sample, tf, a.m, r, t0, 0, ess_lattice_first(t1, t0, a.m.dt), acc, n);
     }
+    if (in_image) a.out[(size_t)py * a.cam.width + px] = make_float4(acc.r, acc.g, acc.b, acc.a);
     unsigned long long s = n;
 #pragma unroll
     for (int off = 16; off > 0; off >>= 1) s += __shfl_xor_sync(0xffffffffu, s, off);
     if (lane == 0 && s) atomicAdd(a.samples, s);
 }
 
-template <class S, int TRAV, int STACK, int MAXB>
+template <class S, int TRAV, int STACK, int MODE>
 static void launch_trav(ess_cuda_ctx *c, const S &s, const render_args &a)
 {
     unsigned threads = c->render_block;
@@ -130,25 +112,23 @@ static void launch_trav(ess_cuda_ctx *c, const S &s, const render_args &a)
     dim3 blocks((a.cam.width + RD_BX - 1) / RD_BX, (a.cam.height + rows - 1) / rows, 1);
     bool smem = c->smem_tf && a.m.lut.entries <= ESS_TF_SHARED_MAX_ENTRIES;
     size_t shm = smem ? (size_t)(a.m.lut.entries - 1u) * sizeof(float2) : 0;
-    if (smem) render_kernel<S, TRAV, STACK, MAXB, true><<<blocks, threads, shm, c->stream>>>(s, a);
-    else render_kernel<S, TRAV, STACK, MAXB, false><<<blocks, threads, 0, c->stream>>>(s, a);
+    if (smem) render_kernel<S, TRAV, STACK, MODE, true><<<blocks, threads, shm, c->stream>>>(s, a);
+    else render_kernel<S, TRAV, STACK, MODE, false><<<blocks, threads, 0, c->stream>>>(s, a);
 }
 
-/* MAXB: 0 the one-phase loop, 1 one span at a time (in registers), else
- * up to ESS_CUDA_MAX_BATCH spans (in local memory). */
 template <class S, int TRAV, int STACK>
-static void launch_batch(ess_cuda_ctx *c, const S &s, const render_args &a)
+static void launch_mode(ess_cuda_ctx *c, const S &s, const render_args &a)
 {
-    if (a.batch == 0) launch_trav<S, TRAV, STACK, 0>(c, s, a);
-    else if (a.batch == 1) launch_trav<S, TRAV, STACK, 1>(c, s, a);
-    else launch_trav<S, TRAV, STACK, ESS_CUDA_MAX_BATCH>(c, s, a);
+    if (c->tree_mode == TREE_LANE) launch_trav<S, TRAV, STACK, TREE_LANE>(c, s, a);
+    else if (c->tree_mode == TREE_SPLIT) launch_trav<S, TRAV, STACK, TREE_SPLIT>(c, s, a);
+    else launch_trav<S, TRAV, STACK, TREE_WARP>(c, s, a);
 }
 
 template <class S, int TRAV>
 static void launch_tree(ess_cuda_ctx *c, const S &s, const render_args &a, bool big)
 {
-    if (big) launch_batch<S, TRAV, 256>(c, s, a);
-    else launch_batch<S, TRAV, 64>(c, s, a);
+    if (big) launch_mode<S, TRAV, 256>(c, s, a);
+    else launch_mode<S, TRAV, 64>(c, s, a);
 }
 
 template <class S>
@@ -260,6 +240,10 @@ static ess_status use_tree(ess_cuda_ctx *c, const ess_accel *accel, ess_phases *
     const ess_hierarchy *h = &accel->tree;
     const ess_cuda_lbvh *own = &c->lbvh;
     int height;
+    /* the traversal's stack keeps a flag in a node id's top bit */
+    if (h->count > ESS_CUDA_HIT)
+        return ess_fail(err, ESS_E_NOMEM, "cuda use_accel: %u tree nodes, the renderer takes at most %u", h->count,
+                        ESS_CUDA_HIT);
     if (accel->kind == ESS_STRUCT_LBVH && own->valid && h->nodes == own->host_nodes && h->count == own->count &&
         (h->count == 0 || (memcmp(&h->nodes[0], &own->first, sizeof own->first) == 0 &&
                            memcmp(&h->nodes[h->count - 1], &own->last, sizeof own->last) == 0))) {
@@ -368,7 +352,6 @@ ess_status ess_cuda_render(void *ctx, const ess_camera *cam, const ess_render_pa
         for (int i = 0; i < 3; i++) a.g.cells[i] = (int)c->use_cells[i];
         a.g.cell = (float)c->use_cell;
     }
-    a.batch = c->tree_batch;
     if (trav == TRAV_TREE || trav == TRAV_HYBRID) a.nodes = c->d_use_nodes;
     char what[64];
     snprintf(what, sizeof what, "%s render kernel", kind_name(kind));

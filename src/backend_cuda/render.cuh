@@ -162,88 +162,48 @@ __device__ __forceinline__ void ess_cuda_dda_advance(ess_cuda_dda_axis &x, float
     x.tnext = ess_cuda_dda_plane(x, C);
 }
 
-/* A piece of a ray to walk through the cells: [from, to] in t, and the
- * lattice samples [k_lo, k_hi) it may take (the hybrid walks the cells
- * inside one tree leaf at a time). */
-struct ess_cuda_span {
-    float from, to;
-    int32_t k_lo, k_hi;
-};
-
-/* The OpenMP backend's walk_cells, step for step, over the spans that
- * next(span) hands out in ray order (false: no more): each span's stretch
- * of ray is cut at the cell planes into segments [ta, tb) whose boundaries
- * neighbours share (tb = min(plane, to), never below ta); visible cells
+/* The OpenMP backend's walk_cells, step for step: the ray from t_from to
+ * t_to is cut at the cell planes into segments [ta, tb) whose boundaries
+ * neighbours share (tb = min(plane, t_to), never below ta); visible cells
  * take the samples [first(ta), first(tb)) of the lattice from t_enter,
- * limited to [k_lo, k_hi). The segments tile the samples of [from, to), so
+ * further limited to [k_lo, k_hi) (the hybrid walks the cells inside one
+ * tree leaf at a time). The segments tile the samples of [t_from, t_to), so
  * skipping only drops samples of cells whose whole halo range has alpha 0,
- * and CPU and GPU take the same samples.
- *
- * One loop, one cell per iteration; a lane whose span ends starts its next
- * span (a new DDA) in the same loop, so the lanes of a warp stay in step
- * even when their rays leave tree leaves at different cells. The three
- * axes are separate variables: an array indexed by the chosen axis would
- * live in local memory. Returns 1 when the ray terminated. */
-template <class S, class TF, class NEXT>
-__device__ __forceinline__ int ess_cuda_walk_spans(const S &sample, const TF &tf, const ess_cuda_march &m,
-                                                   const ess_cuda_grid_view &g, const ess_ray &r, float t_enter,
-                                                   NEXT &next, ess_cuda_acc &acc, uint32_t &n)
-{
-    const float C = g.cell;
-    const size_t sy = (size_t)g.cells[0], sz = sy * (size_t)g.cells[1];
-    ess_cuda_span sp;
-    if (!next(sp)) return 0;
-    ess_cuda_dda_axis X = ess_cuda_dda_init(r.o[0], r.d[0], sp.from, C, g.cells[0]);
-    ess_cuda_dda_axis Y = ess_cuda_dda_init(r.o[1], r.d[1], sp.from, C, g.cells[1]);
-    ess_cuda_dda_axis Z = ess_cuda_dda_init(r.o[2], r.d[2], sp.from, C, g.cells[2]);
-    float ta = sp.from;
-    for (;;) {
-        /* The OpenMP backend's choice, ties included. */
-        int ax = X.tnext < Y.tnext ? (X.tnext < Z.tnext ? 0 : 2) : (Y.tnext < Z.tnext ? 1 : 2);
-        float tn = ax == 0 ? X.tnext : (ax == 1 ? Y.tnext : Z.tnext);
-        float tb = tn < sp.to ? tn : sp.to;
-        if (tb < ta) tb = ta;
-        /* Lattice indices only where samples are taken: first() is a pure
-         * function of the boundary, so skipped cells need no division. */
-        if (__ldg(g.visible + (size_t)Z.cell * sz + (size_t)Y.cell * sy + (size_t)X.cell)) {
-            int32_t k0 = ess_lattice_first(ta, t_enter, m.dt), k1 = ess_lattice_first(tb, t_enter, m.dt);
-            k0 = k0 < sp.k_lo ? sp.k_lo : k0;
-            k1 = k1 > sp.k_hi ? sp.k_hi : k1;
-            if (k1 > k0 && ess_cuda_march_range(sample, tf, m, r, t_enter, k0, k1, acc, n)) return 1;
-        }
-        if (tb >= sp.to) {
-            if (!next(sp)) return 0;
-            X = ess_cuda_dda_init(r.o[0], r.d[0], sp.from, C, g.cells[0]);
-            Y = ess_cuda_dda_init(r.o[1], r.d[1], sp.from, C, g.cells[1]);
-            Z = ess_cuda_dda_init(r.o[2], r.d[2], sp.from, C, g.cells[2]);
-            ta = sp.from;
-            continue;
-        }
-        ta = tb;
-        if (ax == 0) ess_cuda_dda_advance(X, C);
-        else if (ax == 1) ess_cuda_dda_advance(Y, C);
-        else ess_cuda_dda_advance(Z, C);
-    }
-}
-
-/* One span: the cells from t_from to t_to, samples limited to [k_lo, k_hi). */
+ * and CPU and GPU take the same samples. The three axes are separate
+ * variables: an array indexed by the chosen axis would live in local
+ * memory. Returns 1 when the ray terminated. */
 template <class S, class TF>
 __device__ __forceinline__ int ess_cuda_walk_cells(const S &sample, const TF &tf, const ess_cuda_march &m,
                                                    const ess_cuda_grid_view &g, const ess_ray &r, float t_enter,
                                                    float t_from, float t_to, int32_t k_lo, int32_t k_hi,
                                                    ess_cuda_acc &acc, uint32_t &n)
 {
-    bool given = false;
-    auto once = [&](ess_cuda_span &sp) -> bool {
-        if (given) return false;
-        given = true;
-        sp.from = t_from;
-        sp.to = t_to;
-        sp.k_lo = k_lo;
-        sp.k_hi = k_hi;
-        return true;
-    };
-    return ess_cuda_walk_spans(sample, tf, m, g, r, t_enter, once, acc, n);
+    const float C = g.cell;
+    ess_cuda_dda_axis X = ess_cuda_dda_init(r.o[0], r.d[0], t_from, C, g.cells[0]);
+    ess_cuda_dda_axis Y = ess_cuda_dda_init(r.o[1], r.d[1], t_from, C, g.cells[1]);
+    ess_cuda_dda_axis Z = ess_cuda_dda_init(r.o[2], r.d[2], t_from, C, g.cells[2]);
+    const size_t sy = (size_t)g.cells[0], sz = sy * (size_t)g.cells[1];
+    float ta = t_from;
+    for (;;) {
+        /* The OpenMP backend's choice, ties included. */
+        int ax = X.tnext < Y.tnext ? (X.tnext < Z.tnext ? 0 : 2) : (Y.tnext < Z.tnext ? 1 : 2);
+        float tn = ax == 0 ? X.tnext : (ax == 1 ? Y.tnext : Z.tnext);
+        float tb = tn < t_to ? tn : t_to;
+        if (tb < ta) tb = ta;
+        /* Lattice indices only where samples are taken: first() is a pure
+         * function of the boundary, so skipped cells need no division. */
+        if (__ldg(g.visible + (size_t)Z.cell * sz + (size_t)Y.cell * sy + (size_t)X.cell)) {
+            int32_t k0 = ess_lattice_first(ta, t_enter, m.dt), k1 = ess_lattice_first(tb, t_enter, m.dt);
+            k0 = k0 < k_lo ? k_lo : k0;
+            k1 = k1 > k_hi ? k_hi : k1;
+            if (k1 > k0 && ess_cuda_march_range(sample, tf, m, r, t_enter, k0, k1, acc, n)) return 1;
+        }
+        if (tb >= t_to) return 0;
+        ta = tb;
+        if (ax == 0) ess_cuda_dda_advance(X, C);
+        else if (ax == 1) ess_cuda_dda_advance(Y, C);
+        else ess_cuda_dda_advance(Z, C);
+    }
 }
 
 /* Grid traversal: the OpenMP backend's trace_grid, the whole ray through

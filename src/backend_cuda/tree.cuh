@@ -73,124 +73,256 @@ __device__ __forceinline__ ess_cuda_node ess_cuda_node_load(const ess_node *node
     return n;
 }
 
-/* Traverses the tree (NULL: empty, nothing visible) along the ray inside
- * [t0, t1] (the volume box; t0 is the lattice origin) and calls
- * leaf(ta, tb, eps, k0, k1) for every leaf with new samples k in [k0, k1)
- * (ta, tb: the leaf's slab interval); leaf returns 1 when the ray
- * terminated, which ends the traversal. */
-template <int STACK, class LEAF>
-__device__ __forceinline__ void ess_cuda_trace_tree(const ess_node *nodes, const ess_ray &r, float t0, float t1,
-                                                    float dt, LEAF &leaf)
-{
-    if (!nodes) return;
-    float inv[3];
-#pragma unroll
-    for (int a = 0; a < 3; a++) inv[a] = r.d[a] != 0.0f ? __fdiv_rn(1.0f, r.d[a]) : 0.0f;
-    const float eps = __fmul_rn(1e-4f, dt);
-    const int32_t k_end = ess_lattice_first(t1, t0, dt);
-    int32_t cursor = 0;
-    uint32_t stack[STACK];
-    int sp = 0;
+/* A leaf's share of a ray: its widened slab interval clipped to the
+ * volume's, [from, to], and its new samples [k_lo, k_hi). */
+struct ess_cuda_span {
+    float from, to;
+    int32_t k_lo, k_hi;
+};
 
-    /* The current node: its first child (0: a leaf) and, for a leaf, its
-     * slab interval. */
-    ess_cuda_node root = ess_cuda_node_load(nodes, 0);
-    float ta, tb;
-    if (!ess_cuda_ray_box(r, inv, root.lo, root.hi, ta, tb)) return;
-    uint32_t fc = root.first_child;
+/* What a ray's traversal carries: the reciprocal direction, the leaf
+ * widening, the lattice (origin t0, step dt, end k_end) and the cursor. */
+struct ess_cuda_tree_ray {
+    float inv[3];
+    float t0, t1, dt, eps;
+    int32_t k_end, cursor;
+};
+
+__device__ __forceinline__ ess_cuda_tree_ray ess_cuda_tree_ray_make(const ess_ray &r, bool live, float t0, float t1,
+                                                                    float dt)
+{
+    ess_cuda_tree_ray w;
+#pragma unroll
+    for (int a = 0; a < 3; a++) w.inv[a] = r.d[a] != 0.0f ? __fdiv_rn(1.0f, r.d[a]) : 0.0f;
+    w.t0 = t0;
+    w.t1 = t1;
+    w.dt = dt;
+    w.eps = __fmul_rn(1e-4f, dt);
+    w.k_end = live ? ess_lattice_first(t1, t0, dt) : 0;
+    w.cursor = 0;
+    return w;
+}
+
+/* A leaf with slab interval [ta, tb]: its new samples [k0, k1) (k1 <= k0:
+ * none), the cursor moved past them. */
+__device__ __forceinline__ void ess_cuda_leaf_samples(ess_cuda_tree_ray &w, float ta, float tb, int32_t &k0,
+                                                      int32_t &k1)
+{
+    k0 = ess_lattice_first(__fsub_rn(ta, w.eps), w.t0, w.dt);
+    k1 = ess_lattice_first(__fadd_rn(tb, w.eps), w.t0, w.dt);
+    k0 = k0 < w.cursor ? w.cursor : k0;
+    k1 = k1 > w.k_end ? w.k_end : k1;
+    if (k1 > k0) w.cursor = k1;
+}
+
+/* Stack entries: a node id (the count is checked below 2^31 by use_accel)
+ * and, in the top bit, whether this lane's ray hits the node. */
+#define ESS_CUDA_HIT 0x80000000u
+
+/* The per-lane loop from a given state: the current node (its first child
+ * fc, 0 for a leaf; `hit`: this ray hits it, and for a leaf [ta, tb] is its
+ * slab interval) and the stack below it. Calls leaf(ta, tb, eps, k0, k1)
+ * for every leaf with new samples; leaf returns 1 when the ray terminated,
+ * which ends the traversal. */
+template <class LEAF>
+__device__ __forceinline__ void ess_cuda_tree_lane(const ess_node *nodes, const ess_ray &r, ess_cuda_tree_ray &w,
+                                                   uint32_t *stack, int sp, int cap, uint32_t fc, bool hit, float ta,
+                                                   float tb, LEAF &leaf)
+{
     for (;;) {
-        if (fc == 0) {
-            int32_t k0 = ess_lattice_first(__fsub_rn(ta, eps), t0, dt);
-            int32_t k1 = ess_lattice_first(__fadd_rn(tb, eps), t0, dt);
-            k0 = k0 < cursor ? cursor : k0;
-            k1 = k1 > k_end ? k_end : k1;
-            if (k1 > k0) {
-                cursor = k1;
-                if (leaf(ta, tb, eps, k0, k1)) return;
-            }
-        } else {
+        if (hit && fc == 0) {
+            int32_t k0, k1;
+            ess_cuda_leaf_samples(w, ta, tb, k0, k1);
+            if (k1 > k0 && leaf(ta, tb, w.eps, k0, k1)) return;
+        } else if (hit) {
             const ess_cuda_node c0 = ess_cuda_node_load(nodes, fc), c1 = ess_cuda_node_load(nodes, fc + 1u);
             float e0, x0, e1, x1;
-            const bool h0 = ess_cuda_ray_box(r, inv, c0.lo, c0.hi, e0, x0) && x0 >= t0;
-            const bool h1 = ess_cuda_ray_box(r, inv, c1.lo, c1.hi, e1, x1) && x1 >= t0;
+            const bool h0 = ess_cuda_ray_box(r, w.inv, c0.lo, c0.hi, e0, x0) && x0 >= w.t0;
+            const bool h1 = ess_cuda_ray_box(r, w.inv, c1.lo, c1.hi, e1, x1) && x1 >= w.t0;
             if (h0 || h1) {
                 /* near: the only one hit, or the one entered first (child 0
                  * on a tie); the far one waits on the stack */
                 const bool one = h0 && h1 ? e1 < e0 : h1;
-                if (h0 && h1 && sp < STACK) stack[sp++] = fc + (one ? 0u : 1u);
+                if (h0 && h1 && sp < cap) stack[sp++] = (fc + (one ? 0u : 1u)) | ESS_CUDA_HIT;
                 ta = one ? e1 : e0;
                 tb = one ? x1 : x0;
                 fc = one ? c1.first_child : c0.first_child;
                 continue;
             }
         }
-        /* next: the most recent far child; a leaf gets its interval */
+        /* next: the most recent far child this ray hits; a leaf gets its
+         * interval */
         for (;;) {
             if (sp == 0) return;
-            const ess_cuda_node n = ess_cuda_node_load(nodes, stack[--sp]);
+            const uint32_t e = stack[--sp];
+            if (!(e & ESS_CUDA_HIT)) continue;
+            const ess_cuda_node n = ess_cuda_node_load(nodes, e & ~ESS_CUDA_HIT);
             fc = n.first_child;
-            if (fc != 0 || ess_cuda_ray_box(r, inv, n.lo, n.hi, ta, tb)) break;
+            hit = true;
+            if (fc != 0 || ess_cuda_ray_box(r, w.inv, n.lo, n.hi, ta, tb)) break;
         }
     }
 }
 
-/* The same traversal in two phases that alternate: collect the spans of up
- * to `batch` leaves (<= MAXB) with new samples, one node per iteration,
- * then hand them to march(spans, count), which returns 1 when the ray
- * terminated. Each span is a leaf's widened slab interval clipped to the
- * volume's [t0, t1] and its new samples [k_lo, k_hi) (non-empty).
- *
- * Why: in the one-phase loop above, the lanes of a warp reach their leaves
- * at different iterations (neighbouring rays pass different numbers of
- * inner nodes of a deep tree), and every lane's leaf is marched while the
- * others wait, so a warp pays for the sum of its lanes' leaves rather than
- * the largest. Collected first, the spans of all lanes are marched side by
- * side. Same nodes, same order, same cursor: the same samples. */
-template <int STACK, int MAXB, class MARCH>
-__device__ __forceinline__ void ess_cuda_trace_tree_batched(const ess_node *nodes, const ess_ray &r, float t0,
-                                                            float t1, float dt, int batch, MARCH &march)
+/* Traverses the tree (NULL: empty, nothing visible) along the ray inside
+ * [t0, t1] (the volume box; t0 is the lattice origin), one lane on its
+ * own, and calls leaf(ta, tb, eps, k0, k1) for every leaf with new samples
+ * k in [k0, k1) (ta, tb: the leaf's slab interval). */
+template <int STACK, class LEAF>
+__device__ __forceinline__ void ess_cuda_trace_tree(const ess_node *nodes, const ess_ray &r, float t0, float t1,
+                                                    float dt, LEAF &leaf)
 {
     if (!nodes) return;
-    float inv[3];
+    ess_cuda_tree_ray w = ess_cuda_tree_ray_make(r, true, t0, t1, dt);
+    uint32_t stack[STACK];
+    const ess_cuda_node root = ess_cuda_node_load(nodes, 0);
+    float ta, tb;
+    if (!ess_cuda_ray_box(r, w.inv, root.lo, root.hi, ta, tb)) return;
+    ess_cuda_tree_lane(nodes, r, w, stack, 0, STACK, root.first_child, true, ta, tb, leaf);
+}
+
+/* The order in which every ray of direction d that meets both boxes enters
+ * them: 0 when c0 first, 1 when c1, -1 when no axis along which d moves
+ * separates them. Why it is every ray's: if c0.hi[a] <= c1.lo[a] and
+ * d[a] > 0, a ray hitting c0 leaves it (x0) no later than the plane
+ * c0.hi[a], which it crosses no later than it can enter c1 (e1), and it
+ * entered c0 before leaving it: e0 < x0 <= e1 in the slab test's rounded
+ * arithmetic too (subtraction and the multiplication by 1/d[a] are
+ * monotone), so the per-lane rule "c1 first only if e1 < e0" picks c0. */
+__device__ __forceinline__ int ess_cuda_plane_order(const ess_cuda_node &c0, const ess_cuda_node &c1, const float d[3])
+{
 #pragma unroll
-    for (int a = 0; a < 3; a++) inv[a] = r.d[a] != 0.0f ? __fdiv_rn(1.0f, r.d[a]) : 0.0f;
-    const float eps = __fmul_rn(1e-4f, dt);
-    const int32_t k_end = ess_lattice_first(t1, t0, dt);
-    int32_t cursor = 0;
+    for (int a = 0; a < 3; a++) {
+        if (d[a] == 0.0f) continue;
+        if (c0.hi[a] <= c1.lo[a]) return d[a] > 0.0f ? 0 : 1;
+        if (c1.hi[a] <= c0.lo[a]) return d[a] > 0.0f ? 1 : 0;
+    }
+    return -1;
+}
+
+/* The same traversal for the 32 rays of a warp together (every lane of the
+ * warp calls it; live: this lane has a ray that meets the volume). The
+ * warp walks the union of its rays' traversals in lockstep: a node's two
+ * children are loaded once for all lanes, each lane tests them against its
+ * own ray (masked by whether it hits the node), and the warp descends into
+ * a child if any lane hits it; at a leaf, the lanes that hit it take their
+ * samples side by side. Each lane sees its own traversal's nodes, in its
+ * own order, with the same intervals and cursor, so it takes the same
+ * samples as ess_cuda_trace_tree: where some lane hits both children, the
+ * warp enters them in the order every ray of the (shared, orthographic)
+ * direction does (ess_cuda_plane_order), and where no plane decides that
+ * order, the lanes go on one by one (ess_cuda_tree_lane) from there.
+ *
+ * Why: rays of a warp are neighbours, so their traversals mostly coincide;
+ * lane by lane, they drift apart by a few nodes and then spend their time
+ * waiting for each other, and every lane fetches the nodes itself. */
+template <int STACK, class LEAF>
+__device__ __forceinline__ void ess_cuda_trace_tree_warp(const ess_node *nodes, const ess_ray &r, bool live,
+                                                         float t0, float t1, float dt, LEAF &leaf)
+{
+    const unsigned all = 0xffffffffu;
+    if (!nodes) return;
+    ess_cuda_tree_ray w = ess_cuda_tree_ray_make(r, live, t0, t1, dt);
     uint32_t stack[STACK];
     int sp = 0;
-    ess_cuda_span spans[MAXB];
+    bool alive = live;
+    const ess_cuda_node root = ess_cuda_node_load(nodes, 0);
+    float ta = 0.0f, tb = 0.0f;
+    bool hit = alive && ess_cuda_ray_box(r, w.inv, root.lo, root.hi, ta, tb);
+    if (!__any_sync(all, hit)) return;
+    uint32_t fc = root.first_child;   /* the same in every lane */
+    for (;;) {
+        if (fc == 0) {
+            if (hit) {
+                int32_t k0, k1;
+                ess_cuda_leaf_samples(w, ta, tb, k0, k1);
+                if (k1 > k0 && leaf(ta, tb, w.eps, k0, k1)) alive = false;
+            }
+        } else {
+            const ess_cuda_node c0 = ess_cuda_node_load(nodes, fc), c1 = ess_cuda_node_load(nodes, fc + 1u);
+            float e0 = 0.0f, x0 = 0.0f, e1 = 0.0f, x1 = 0.0f;
+            const bool h0 = hit && alive && ess_cuda_ray_box(r, w.inv, c0.lo, c0.hi, e0, x0) && x0 >= t0;
+            const bool h1 = hit && alive && ess_cuda_ray_box(r, w.inv, c1.lo, c1.hi, e1, x1) && x1 >= t0;
+            const unsigned b0 = __ballot_sync(all, h0), b1 = __ballot_sync(all, h1);
+            if (b0 | b1) {
+                /* where no lane hits both, any order is each lane's */
+                int first = b0 ? 0 : 1;
+                if (b0 & b1) {
+                    first = ess_cuda_plane_order(c0, c1, r.d);
+                    if (first < 0) {
+                        /* (a lane whose ray ended or never began takes nothing) */
+                        ess_cuda_tree_lane(nodes, r, w, stack, alive ? sp : 0, STACK, fc, hit && alive, ta, tb, leaf);
+                        return;
+                    }
+                }
+                if (b0 && b1 && sp < STACK) {
+                    const bool far_hit = first ? h0 : h1;
+                    stack[sp++] = (fc + (first ? 0u : 1u)) | (far_hit ? ESS_CUDA_HIT : 0u);
+                }
+                hit = first ? h1 : h0;
+                ta = first ? e1 : e0;
+                tb = first ? x1 : x0;
+                fc = first ? c1.first_child : c0.first_child;
+                continue;
+            }
+        }
+        /* next: the most recent far child that some lane hits */
+        bool found = false;
+        while (sp > 0) {
+            const uint32_t e = stack[--sp];
+            const ess_cuda_node n = ess_cuda_node_load(nodes, e & ~ESS_CUDA_HIT);
+            fc = n.first_child;
+            hit = alive && (e & ESS_CUDA_HIT) != 0;
+            if (fc == 0) hit = hit && ess_cuda_ray_box(r, w.inv, n.lo, n.hi, ta, tb);
+            if (__any_sync(all, hit)) {
+                found = true;
+                break;
+            }
+        }
+        if (!found) return;
+    }
+}
 
-    ess_cuda_node root = ess_cuda_node_load(nodes, 0);
+/* The per-lane traversal in two phases that alternate: find the next leaf
+ * with new samples (one node per iteration), then march(span), which
+ * returns 1 when the ray terminated; span: the leaf's widened slab interval
+ * clipped to the volume's [t0, t1] and its samples [k_lo, k_hi). In the
+ * one-phase loop, lanes reach their leaves at different iterations and
+ * each lane's leaf is marched while the others wait; here they march side
+ * by side. Same nodes, same order, same cursor: the same samples. */
+template <int STACK, class MARCH>
+__device__ __forceinline__ void ess_cuda_trace_tree_split(const ess_node *nodes, const ess_ray &r, float t0,
+                                                          float t1, float dt, MARCH &march)
+{
+    if (!nodes) return;
+    ess_cuda_tree_ray w = ess_cuda_tree_ray_make(r, true, t0, t1, dt);
+    uint32_t stack[STACK];
+    int sp = 0;
+    const ess_cuda_node root = ess_cuda_node_load(nodes, 0);
     float ta, tb;
-    if (!ess_cuda_ray_box(r, inv, root.lo, root.hi, ta, tb)) return;
+    if (!ess_cuda_ray_box(r, w.inv, root.lo, root.hi, ta, tb)) return;
     uint32_t fc = root.first_child;
-    bool more = true;
-    while (more) {
-        int count = 0;
-        /* MAXB 1: one span, in registers (the index is then always 0) */
-        while (count < (MAXB == 1 ? 1 : batch)) {
+    for (;;) {
+        bool found = false;
+        ess_cuda_span span;
+        while (!found) {
             bool pop = true;
             if (fc == 0) {
-                const float ea = __fsub_rn(ta, eps), eb = __fadd_rn(tb, eps);
-                int32_t k0 = ess_lattice_first(ea, t0, dt);
-                int32_t k1 = ess_lattice_first(eb, t0, dt);
-                k0 = k0 < cursor ? cursor : k0;
-                k1 = k1 > k_end ? k_end : k1;
+                int32_t k0, k1;
+                ess_cuda_leaf_samples(w, ta, tb, k0, k1);
                 if (k1 > k0) {
-                    cursor = k1;
-                    ess_cuda_span &out = spans[MAXB == 1 ? 0 : count];
-                    out.from = ea > t0 ? ea : t0;
-                    out.to = eb < t1 ? eb : t1;
-                    out.k_lo = k0;
-                    out.k_hi = k1;
-                    count++;
+                    const float ea = __fsub_rn(ta, w.eps), eb = __fadd_rn(tb, w.eps);
+                    span.from = ea > t0 ? ea : t0;
+                    span.to = eb < t1 ? eb : t1;
+                    span.k_lo = k0;
+                    span.k_hi = k1;
+                    found = true;
                 }
             } else {
                 const ess_cuda_node c0 = ess_cuda_node_load(nodes, fc), c1 = ess_cuda_node_load(nodes, fc + 1u);
                 float e0, x0, e1, x1;
-                const bool h0 = ess_cuda_ray_box(r, inv, c0.lo, c0.hi, e0, x0) && x0 >= t0;
-                const bool h1 = ess_cuda_ray_box(r, inv, c1.lo, c1.hi, e1, x1) && x1 >= t0;
+                const bool h0 = ess_cuda_ray_box(r, w.inv, c0.lo, c0.hi, e0, x0) && x0 >= t0;
+                const bool h1 = ess_cuda_ray_box(r, w.inv, c1.lo, c1.hi, e1, x1) && x1 >= t0;
                 if (h0 || h1) {
                     const bool one = h0 && h1 ? e1 < e0 : h1;
                     if (h0 && h1 && sp < STACK) stack[sp++] = fc + (one ? 0u : 1u);
@@ -201,23 +333,22 @@ __device__ __forceinline__ void ess_cuda_trace_tree_batched(const ess_node *node
                 }
             }
             if (pop) {
-                /* the most recent far child; a leaf gets its interval */
-                bool found = false;
+                bool next = false;
                 while (sp > 0) {
                     const ess_cuda_node n = ess_cuda_node_load(nodes, stack[--sp]);
                     fc = n.first_child;
-                    if (fc != 0 || ess_cuda_ray_box(r, inv, n.lo, n.hi, ta, tb)) {
-                        found = true;
+                    if (fc != 0 || ess_cuda_ray_box(r, w.inv, n.lo, n.hi, ta, tb)) {
+                        next = true;
                         break;
                     }
                 }
-                if (!found) {
-                    more = false;
-                    break;
+                if (!next) {
+                    if (found) march(span);
+                    return;
                 }
             }
         }
-        if (count && march(spans, count)) return;
+        if (march(span)) return;
     }
 }
 

@@ -427,9 +427,8 @@ static void test_tree_images(void **state)
 /* ---- every way of walking a tree takes the same samples --------------------- */
 
 /* ESSBENCH_CUDA_TREE only changes how the lanes of a warp walk the tree
- * (each on its own in one loop or two phases, or the warp's rays
- * together), never which samples a ray takes or in which order: the image
- * and the sample count of every mode equal the one-loop mode's bit for bit,
+ * (each on its own, or the warp's rays together), never which samples a ray takes or in which order: the image
+ * and the sample count of every mode equal the lane mode's bit for bit,
  * for trees, LBVHs and hybrids, both filters. Case 1's 16x16 views put
  * rays on integer planes, where the warp walk must hand over to the lanes
  * (no plane orders two children for a ray lying in their shared face). */
@@ -437,7 +436,7 @@ static void test_tree_modes(void **state)
 {
     (void)state;
     const ess_backend_v1 *gpu = cuda_or_skip(), *cpu = omp();
-    static const char *const modes[] = {"lane", "split", "warp", NULL}; /* NULL: unset, the default */
+    static const char *const modes[] = {"lane", "warp", NULL}; /* NULL: unset, the default */
     const size_t nb = sizeof modes / sizeof modes[0];
     const size_t cases[] = {0, 1, 3};
     for (size_t ci = 0; ci < sizeof cases / sizeof cases[0]; ci++) {
@@ -552,8 +551,8 @@ static void test_deep_tree(void **state)
     ess_error err;
     assert_int_equal(ess_hierarchy_check(&acc.tree, dims, &err), ESS_OK);
     /* every way of walking the tree (the 256-entry stack) */
-    static const char *const modes[] = {"lane", "split", "warp"};
-    for (int m = 0; m < 3; m++) {
+    static const char *const modes[] = {"lane", "warp"};
+    for (int m = 0; m < 2; m++) {
         setenv("ESSBENCH_CUDA_TREE", modes[m], 1);
         void *cg = open_ctx(gpu, &vol, &tf, ESS_FILTER_SW);
         for (size_t v = 0; v < NVIEWS; v++) {

@@ -16,7 +16,8 @@
  * 256 threads per block, ESSBENCH_CUDA_SMEM_TF = 0 | 1 (TF alpha pairs in
  * shared memory when the table has at most ESS_TF_SHARED_MAX_ENTRIES: a
  * 4096-entry table takes 32 KB a block, which costs occupancy and L1),
- * ESSBENCH_CUDA_TREE = lane | split | warp (tree.cuh). */
+ * ESSBENCH_CUDA_TREE = lane | warp (tree.cuh; default: warp for k-d trees
+ * and LBVHs, lane for hybrids). */
 #include <stdlib.h>
 #include <string.h>
 
@@ -39,9 +40,8 @@ struct render_args {
 };
 
 /* Traversals (a kernel's TRAV). Trees also take their stack size (64 or
- * 256) and how the lanes of a warp walk them (TREE_MODE, tree.cuh): each
- * lane on its own in one loop (TREE_LANE) or in two alternating phases
- * (TREE_SPLIT), or the warp's rays together (TREE_WARP). */
+ * 256) and how the lanes of a warp walk them (MODE, tree.cuh): each lane on
+ * its own (TREE_LANE) or the warp's rays together (TREE_WARP). */
 enum { TRAV_NAIVE, TRAV_GRID, TRAV_TREE, TRAV_HYBRID };
 
 template <class S, int TRAV, int STACK, int MODE, bool SMEM_TF>
@@ -78,20 +78,12 @@ __global__ void __launch_bounds__(RD_MAX_THREADS, 4) render_kernel(S sample, ren
             return ess_cuda_march_range(sample, tf, a.m, r, t0, k0, k1, acc, n);
         }
     };
-    auto march = [&](const ess_cuda_span &sp) -> int {
-        if constexpr (TRAV == TRAV_HYBRID)
-            return ess_cuda_walk_cells(sample, tf, a.m, a.g, r, t0, sp.from, sp.to, sp.k_lo, sp.k_hi, acc, n);
-        else
-            return ess_cuda_march_range(sample, tf, a.m, r, t0, sp.k_lo, sp.k_hi, acc, n);
-    };
     if constexpr ((TRAV == TRAV_TREE || TRAV == TRAV_HYBRID) && MODE == TREE_WARP) {
         /* every lane of the warp takes part */
         ess_cuda_trace_tree_warp<STACK>(a.nodes, r, live, t0, t1, a.m.dt, leaf);
     } else if (live) {
         if constexpr (TRAV == TRAV_GRID)
             ess_cuda_march_grid(sample, tf, a.m, a.g, r, t0, t1, acc, n);
-        else if constexpr ((TRAV == TRAV_TREE || TRAV == TRAV_HYBRID) && MODE == TREE_SPLIT)
-            ess_cuda_trace_tree_split<STACK>(a.nodes, r, t0, t1, a.m.dt, march);
         else if constexpr (TRAV == TRAV_TREE || TRAV == TRAV_HYBRID)
             ess_cuda_trace_tree<STACK>(a.nodes, r, t0, t1, a.m.dt, leaf);
         else
@@ -116,11 +108,15 @@ static void launch_trav(ess_cuda_ctx *c, const S &s, const render_args &a)
     else render_kernel<S, TRAV, STACK, MODE, false><<<blocks, threads, 0, c->stream>>>(s, a);
 }
 
+/* The warp walk for k-d trees and LBVHs; lane by lane for the hybrid,
+ * whose few large leaves each hold a long walk through the cells, which in
+ * a warp walk only the lanes inside the leaf would take while the others
+ * wait (bench/RESULTS.md: 3x slower). ESSBENCH_CUDA_TREE overrides. */
 template <class S, int TRAV, int STACK>
 static void launch_mode(ess_cuda_ctx *c, const S &s, const render_args &a)
 {
-    if (c->tree_mode == TREE_LANE) launch_trav<S, TRAV, STACK, TREE_LANE>(c, s, a);
-    else if (c->tree_mode == TREE_SPLIT) launch_trav<S, TRAV, STACK, TREE_SPLIT>(c, s, a);
+    const int mode = c->tree_mode != TREE_AUTO ? c->tree_mode : TRAV == TRAV_HYBRID ? TREE_LANE : TREE_WARP;
+    if (mode == TREE_LANE) launch_trav<S, TRAV, STACK, TREE_LANE>(c, s, a);
     else launch_trav<S, TRAV, STACK, TREE_WARP>(c, s, a);
 }
 

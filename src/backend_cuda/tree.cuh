@@ -73,13 +73,6 @@ __device__ __forceinline__ ess_cuda_node ess_cuda_node_load(const ess_node *node
     return n;
 }
 
-/* A leaf's share of a ray: its widened slab interval clipped to the
- * volume's, [from, to], and its new samples [k_lo, k_hi). */
-struct ess_cuda_span {
-    float from, to;
-    int32_t k_lo, k_hi;
-};
-
 /* What a ray's traversal carries: the reciprocal direction, the leaf
  * widening, the lattice (origin t0, step dt, end k_end) and the cursor. */
 struct ess_cuda_tree_ray {
@@ -280,75 +273,6 @@ __device__ __forceinline__ void ess_cuda_trace_tree_warp(const ess_node *nodes, 
             }
         }
         if (!found) return;
-    }
-}
-
-/* The per-lane traversal in two phases that alternate: find the next leaf
- * with new samples (one node per iteration), then march(span), which
- * returns 1 when the ray terminated; span: the leaf's widened slab interval
- * clipped to the volume's [t0, t1] and its samples [k_lo, k_hi). In the
- * one-phase loop, lanes reach their leaves at different iterations and
- * each lane's leaf is marched while the others wait; here they march side
- * by side. Same nodes, same order, same cursor: the same samples. */
-template <int STACK, class MARCH>
-__device__ __forceinline__ void ess_cuda_trace_tree_split(const ess_node *nodes, const ess_ray &r, float t0,
-                                                          float t1, float dt, MARCH &march)
-{
-    if (!nodes) return;
-    ess_cuda_tree_ray w = ess_cuda_tree_ray_make(r, true, t0, t1, dt);
-    uint32_t stack[STACK];
-    int sp = 0;
-    const ess_cuda_node root = ess_cuda_node_load(nodes, 0);
-    float ta, tb;
-    if (!ess_cuda_ray_box(r, w.inv, root.lo, root.hi, ta, tb)) return;
-    uint32_t fc = root.first_child;
-    for (;;) {
-        bool found = false;
-        ess_cuda_span span;
-        while (!found) {
-            bool pop = true;
-            if (fc == 0) {
-                int32_t k0, k1;
-                ess_cuda_leaf_samples(w, ta, tb, k0, k1);
-                if (k1 > k0) {
-                    const float ea = __fsub_rn(ta, w.eps), eb = __fadd_rn(tb, w.eps);
-                    span.from = ea > t0 ? ea : t0;
-                    span.to = eb < t1 ? eb : t1;
-                    span.k_lo = k0;
-                    span.k_hi = k1;
-                    found = true;
-                }
-            } else {
-                const ess_cuda_node c0 = ess_cuda_node_load(nodes, fc), c1 = ess_cuda_node_load(nodes, fc + 1u);
-                float e0, x0, e1, x1;
-                const bool h0 = ess_cuda_ray_box(r, w.inv, c0.lo, c0.hi, e0, x0) && x0 >= t0;
-                const bool h1 = ess_cuda_ray_box(r, w.inv, c1.lo, c1.hi, e1, x1) && x1 >= t0;
-                if (h0 || h1) {
-                    const bool one = h0 && h1 ? e1 < e0 : h1;
-                    if (h0 && h1 && sp < STACK) stack[sp++] = fc + (one ? 0u : 1u);
-                    ta = one ? e1 : e0;
-                    tb = one ? x1 : x0;
-                    fc = one ? c1.first_child : c0.first_child;
-                    pop = false;
-                }
-            }
-            if (pop) {
-                bool next = false;
-                while (sp > 0) {
-                    const ess_cuda_node n = ess_cuda_node_load(nodes, stack[--sp]);
-                    fc = n.first_child;
-                    if (fc != 0 || ess_cuda_ray_box(r, w.inv, n.lo, n.hi, ta, tb)) {
-                        next = true;
-                        break;
-                    }
-                }
-                if (!next) {
-                    if (found) march(span);
-                    return;
-                }
-            }
-        }
-        if (march(span)) return;
     }
 }
 

@@ -338,7 +338,7 @@ echo "$table"
     fi
     if [ -n "$tune_table" ]; then
         echo
-        echo "Renderer knobs (ESSBENCH_CUDA_BLOCK, ESSBENCH_CUDA_SMEM_TF), 12 frames:"
+        echo "Renderer knobs (ESSBENCH_CUDA_BLOCK, ESSBENCH_CUDA_SMEM_TF, ESSBENCH_CUDA_TREE), 12 frames:"
         echo
         echo "$tune_table"
     fi

@@ -10,6 +10,11 @@
 # the figures that decide a traversal's speed (occupancy and what limits it,
 # active threads per warp, cache hit rates, stall reasons).
 #
+# PROF_BUILDS (structures, default none): also every kernel of one GPU build
+# of each (`--builder parallel`), summed per kernel name, in
+# OUTDIR/ncu-build-STRUCT.txt and as `PROFBUILD STRUCT ...` lines (each kernel's
+# line, then its duration's minimum, maximum and average over its launches).
+#
 # Environment: PROF_SET (datasets.txt id, default nbody1k), PROF_STRUCTS
 # (default "grid hybrid kd-mls32 lbvh"), PROF_SIZE (1024x1024), PROF_FRAME,
 # NCU (the ncu binary), BUILD, DATA_DIR; ESSBENCH_CUDA_* knobs pass through.
@@ -42,4 +47,12 @@ for s in ${PROF_STRUCTS:-grid hybrid kd-mls32 lbvh}; do
         "$ESS" run --backend cuda ${bopt[@]+"${bopt[@]}"} --volume "$vol" --tf "$tf" --structure "$s" \
         --size "${PROF_SIZE:-1024x1024}" --frames 8 >"$rep" 2>&1 || echo "PROF $s ncu failed (ncu-$s.txt)"
     grep -E "$keys" "$rep" | grep -vE ' 0(\.0+)?$' | sed "s/^ */PROF $s /; s/  */ /g" || true
+done
+for s in ${PROF_BUILDS:-}; do
+    rep="$OUTDIR/ncu-build-$s.txt"
+    "$NCU" --clock-control none --metrics gpu__time_duration.sum --print-summary per-kernel \
+        "$ESS" run --backend cuda --builder parallel --volume "$vol" --tf "$tf" --structure "$s" \
+        --size 64x64 --frames 1 >"$rep" 2>&1 || echo "PROFBUILD $s ncu failed (ncu-build-$s.txt)"
+    # per kernel name: its line, then its duration (min, max, average over the launches)
+    grep -E '^  [A-Za-z_].*\(|gpu__time_duration' "$rep" | sed "s/^ */PROFBUILD $s /; s/  */ /g" | cut -c1-160 || true
 done

@@ -60,7 +60,8 @@ TEST_BIN  := $(TEST_SRC:tests/%.c=$(BUILD)/tests/%)
 BIN       := $(BUILD)/essbench
 OMP_SO    := $(BUILD)/libessbench-omp.so
 CUDA_SO   := $(BUILD)/libessbench-cuda.so
-TARGETS   := $(BIN) $(OMP_SO) $(if $(filter 1,$(WANT_CUDA)),$(if $(CUDA_SRC),$(CUDA_SO)))
+REPLAY    := $(BUILD)/warp-replay
+TARGETS   := $(BIN) $(OMP_SO) $(REPLAY) $(if $(filter 1,$(WANT_CUDA)),$(if $(CUDA_SRC),$(CUDA_SO)))
 
 .PHONY: all deps test unit-tests cli-tests demo bench-cpu clean
 all: $(TARGETS)
@@ -75,6 +76,10 @@ $(BUILD)/libesscore.a: $(CORE_OBJ)
 
 $(BIN): $(BUILD)/obj/core/main.o $(BUILD)/libesscore.a
 	$(CC) $(LDFLAGS_BASE) -fopenmp $^ -o $@ $(IMG_LIBS) -ldl -lm
+
+# bench/warp-replay.c: the CUDA tree walks replayed on the CPU (its header).
+$(REPLAY): bench/warp-replay.c $(BUILD)/libesscore.a $(wildcard include/essbench/*.h)
+	$(CC) $(CFLAGS_BASE) $(LDFLAGS_BASE) $< $(BUILD)/libesscore.a -o $@ -lm
 
 $(BUILD)/obj/omp/%.o: src/backend_omp/%.c $(wildcard include/essbench/*.h src/backend_omp/*.h)
 	@mkdir -p $(dir $@)

@@ -55,7 +55,8 @@ OMP_SRC   := $(wildcard src/backend_omp/*.c)
 OMP_OBJ   := $(OMP_SRC:src/backend_omp/%.c=$(BUILD)/obj/omp/%.o)
 CUDA_SRC  := $(wildcard src/backend_cuda/*.cu)
 TEST_SRC  := $(wildcard tests/test_*.c)
-TEST_BIN  := $(TEST_SRC:tests/%.c=$(BUILD)/tests/%)
+TEST_CXX  := $(wildcard tests/test_*.cc)
+TEST_BIN  := $(TEST_SRC:tests/%.c=$(BUILD)/tests/%) $(TEST_CXX:tests/%.cc=$(BUILD)/tests/%)
 
 BIN       := $(BUILD)/essbench
 OMP_SO    := $(BUILD)/libessbench-omp.so
@@ -110,6 +111,16 @@ $(BUILD)/tests/%: tests/%.c $(BUILD)/libesscore.a $(wildcard tests/*.h src/backe
 	@mkdir -p $(dir $@)
 	$(CC) $(CFLAGS_BASE) $(IMG_CFLAGS) -Wno-unused-parameter -fopenmp $< -o $@ $(BUILD)/libesscore.a \
 	    $(LDFLAGS_BASE) $(IMG_LIBS) -lcmocka -ldl -lm
+
+# C++ tests: CUDA device code compiled for the host (tests/test_tree_walk.cc);
+# no contraction, so the float operations are the device's _rn ones. The
+# device code leaves a slab test's outputs unset on a miss, which g++ -O3
+# cannot follow (maybe-uninitialized), and carries nvcc's #pragma unroll.
+$(BUILD)/tests/%: tests/%.cc $(wildcard include/essbench/*.h src/backend_cuda/*.cuh)
+	@mkdir -p $(dir $@)
+	$(CXX) -std=c++20 $(OPT) $(WARN) -Wno-unknown-pragmas -Wno-maybe-uninitialized -ffp-contract=off -Iinclude \
+	    $(EXTRA_CFLAGS) $< -o $@ \
+	    $(LDFLAGS_BASE) -lcmocka -pthread
 
 deps:
 	@scripts/install-deps.sh

@@ -22,7 +22,7 @@
 #define ESSBENCH_CUDA_TREE_CUH
 
 #include "essbench/hierarchy.h"
-#include "render.cuh"
+#include "essbench/camera.h"
 
 /* ess_ray_box with the reciprocals inv[a] = 1/d[a] precomputed (used only
  * where d[a] != 0); the same operations in the same order. */

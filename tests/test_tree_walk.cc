@@ -15,7 +15,8 @@
  * boxes shrunk at random, now and then a parent smaller than its children)
  * over random volumes; the rays are orthographic
  * bundles of 8x4 neighbours, oblique and axis-parallel, some on integer
- * planes. */
+ * planes, some terminating early (a leaf's march reports the end of the
+ * ray, as at early ray termination). */
 #include <barrier>
 #include <cstdint>
 #include <cstdio>
@@ -147,7 +148,10 @@ struct intervals {
     bool operator==(const intervals &o) const { return k == o.k; }
 };
 
-template <int STACK> static intervals lane_walk(const ess_hierarchy &h, const ess_ray &r, float dims_f[3], float dt)
+/* stop: the leaf after which the ray terminates (its leaf callback
+ * returns 1, as at early ray termination); 0: never. */
+template <int STACK>
+static intervals lane_walk(const ess_hierarchy &h, const ess_ray &r, float dims_f[3], float dt, size_t stop)
 {
     intervals out;
     const float lo[3] = {0.0f, 0.0f, 0.0f};
@@ -156,7 +160,7 @@ template <int STACK> static intervals lane_walk(const ess_hierarchy &h, const es
     auto leaf = [&](float, float, float, int32_t k0, int32_t k1) -> int {
         out.k.push_back(k0);
         out.k.push_back(k1);
-        return 0;
+        return out.k.size() / 2 == stop;
     };
     ess_cuda_trace_tree<STACK>(h.count ? h.nodes : NULL, r, t0, t1, dt, leaf);
     return out;
@@ -165,7 +169,7 @@ template <int STACK> static intervals lane_walk(const ess_hierarchy &h, const es
 /* The warp walk of 32 rays on 32 threads. */
 template <int STACK>
 static void warp_walk(const ess_hierarchy &h, const ess_ray *rays, const bool *in_image, float dims_f[3], float dt,
-                      intervals *out)
+                      const size_t *stop, intervals *out)
 {
     warp_votes w;
     std::vector<std::thread> lanes;
@@ -179,7 +183,7 @@ static void warp_walk(const ess_hierarchy &h, const ess_ray *rays, const bool *i
             auto leaf = [&](float, float, float, int32_t k0, int32_t k1) -> int {
                 out[l].k.push_back(k0);
                 out[l].k.push_back(k1);
-                return 0;
+                return out[l].k.size() / 2 == stop[l];
             };
             ess_cuda_trace_tree_warp<STACK>(h.count ? h.nodes : NULL, rays[l], live, t0, t1, dt, leaf);
         });
@@ -240,10 +244,13 @@ static void test_warp_walk_takes_the_lane_walks_samples(void **state)
             bool in_image[32];
             for (int l = 0; l < 32; l++) in_image[l] = (rng() % 16) != 0; /* a few lanes outside the image */
             const float dt = (rng() % 2) ? 0.5f : 0.7f;
+            /* in every other bundle, rays terminate after 1..4 leaves */
+            size_t stop[32];
+            for (int l = 0; l < 32; l++) stop[l] = b % 2 ? 0 : 1 + rng() % 4;
             intervals warp[32];
-            warp_walk<64>(h, r, in_image, dims_f, dt, warp);
+            warp_walk<64>(h, r, in_image, dims_f, dt, stop, warp);
             for (int l = 0; l < 32; l++) {
-                intervals lane = in_image[l] ? lane_walk<64>(h, r[l], dims_f, dt) : intervals{};
+                intervals lane = in_image[l] ? lane_walk<64>(h, r[l], dims_f, dt, stop[l]) : intervals{};
                 if (!(lane == warp[l])) {
                     print_message("tree %d bundle %d lane %d: lane walk %zu intervals, warp walk %zu\n", t, b, l,
                                   lane.k.size() / 2, warp[l].k.size() / 2);

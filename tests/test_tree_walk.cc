@@ -18,6 +18,7 @@
  * planes, some terminating early (a leaf's march reports the end of the
  * ray, as at early ray termination). */
 #include <barrier>
+#include <cmath>
 #include <cstdint>
 #include <cstdio>
 #include <cstring>

@@ -73,34 +73,26 @@ struct ess_cuda_march {
     float dt, ert;
 };
 
-/* Sample k of the ray's lattice; its position from k (never incremented),
- * so every traversal takes bitwise the same samples. Counts the sample into
- * n; returns 1 when the ray terminated. */
-template <class S, class TF>
-__device__ __forceinline__ int ess_cuda_march_one(const S &sample, const TF &tf, const ess_cuda_march &m,
-                                                  const ess_ray &r, float t_enter, int32_t k, ess_cuda_acc &acc,
-                                                  uint32_t &n)
-{
-    float t = ess_cuda_lattice_t(k, t_enter, m.dt);
-    float px = __fadd_rn(r.o[0], __fmul_rn(r.d[0], t));
-    float py = __fadd_rn(r.o[1], __fmul_rn(r.d[1], t));
-    float pz = __fadd_rn(r.o[2], __fmul_rn(r.d[2], t));
-    float v = sample(px, py, pz);
-    n++;
-    if (v != v) return 0;   /* NaN: contributes nothing */
-    ess_tf_sample ts = tf.alpha(v);
-    if (!(ts.alpha > 0.0f)) return 0;
-    return ess_cuda_composite(acc, ts.alpha, tf.rgb(ts), m.dt, m.ert);
-}
-
-/* Samples k in [k0, k1); returns 1 when the ray terminated. */
+/* Samples k in [k0, k1) of the ray's lattice; positions from k (never
+ * incremented), so every traversal takes bitwise the same samples. Counts
+ * each evaluated sample into n; returns 1 when the ray terminated. */
 template <class S, class TF>
 __device__ __forceinline__ int ess_cuda_march_range(const S &sample, const TF &tf, const ess_cuda_march &m,
                                                     const ess_ray &r, float t_enter, int32_t k0,
                                                     int32_t k1, ess_cuda_acc &acc, uint32_t &n)
 {
-    for (int32_t k = k0; k < k1; k++)
-        if (ess_cuda_march_one(sample, tf, m, r, t_enter, k, acc, n)) return 1;
+    for (int32_t k = k0; k < k1; k++) {
+        float t = ess_cuda_lattice_t(k, t_enter, m.dt);
+        float px = __fadd_rn(r.o[0], __fmul_rn(r.d[0], t));
+        float py = __fadd_rn(r.o[1], __fmul_rn(r.d[1], t));
+        float pz = __fadd_rn(r.o[2], __fmul_rn(r.d[2], t));
+        float v = sample(px, py, pz);
+        n++;
+        if (v != v) continue;   /* NaN: contributes nothing */
+        ess_tf_sample ts = tf.alpha(v);
+        if (!(ts.alpha > 0.0f)) continue;
+        if (ess_cuda_composite(acc, ts.alpha, tf.rgb(ts), m.dt, m.ert)) return 1;
+    }
     return 0;
 }
 

@@ -17,7 +17,12 @@
  * A leaf reached as the near child reuses the interval of its slab test: the
  * OpenMP backend recomputes it from the same box and ray, which gives the
  * same floats. The reciprocal direction is computed once per ray with the
- * correctly rounded division that ess_ray_box performs per test. */
+ * correctly rounded division that ess_ray_box performs per test.
+ *
+ * Two walks of that one traversal: each lane on its own
+ * (ess_cuda_trace_tree, ess_cuda_tree_lane) or the 32 rays of a warp
+ * together (ess_cuda_trace_tree_warp), which gives every ray the same
+ * leaves in the same order; render.cu picks one per structure. */
 #ifndef ESSBENCH_CUDA_TREE_CUH
 #define ESSBENCH_CUDA_TREE_CUH
 
@@ -77,7 +82,7 @@ __device__ __forceinline__ ess_cuda_node ess_cuda_node_load(const ess_node *node
  * widening, the lattice (origin t0, step dt, end k_end) and the cursor. */
 struct ess_cuda_tree_ray {
     float inv[3];
-    float t0, t1, dt, eps;
+    float t0, dt, eps;
     int32_t k_end, cursor;
 };
 
@@ -88,7 +93,6 @@ __device__ __forceinline__ ess_cuda_tree_ray ess_cuda_tree_ray_make(const ess_ra
 #pragma unroll
     for (int a = 0; a < 3; a++) w.inv[a] = r.d[a] != 0.0f ? __fdiv_rn(1.0f, r.d[a]) : 0.0f;
     w.t0 = t0;
-    w.t1 = t1;
     w.dt = dt;
     w.eps = __fmul_rn(1e-4f, dt);
     w.k_end = live ? ess_lattice_first(t1, t0, dt) : 0;

@@ -124,7 +124,6 @@ static inline size_t kd_align(size_t b) { return (b + 255u) & ~(size_t)255u; }
 typedef struct kd_small {
     unsigned long long count;  /* cells pass: non-empty cells; hybrid: visible cells */
     ess_kd_box box;            /* the root's union */
-    uint32_t next[2];          /* parallel: the next level's nodes and cells */
 } kd_small;
 
 #endif

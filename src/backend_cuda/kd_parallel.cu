@@ -30,10 +30,17 @@
  *            S at its segment's ends).
  *   scatter  a thread per cell: stable into its child's segment; cells of
  *            leaves are dropped.
- * then one 8-byte readback (the next level's nodes and cells) sizes the
- * next launches. Levels are appended in order and a level's children in
- * parent order, which is exactly the breadth-first numbering of
- * ess_hierarchy_layout (hierarchy.h): the output array needs no reordering.
+ * The kernels read a level's sizes (nodes, cells, output index) from a
+ * header in device memory that the level before wrote (kp_head), so the
+ * host enqueues KP_BATCH levels at a time, every launch sized for the most
+ * the level can hold (cells never grow; nodes at most double and never
+ * exceed the cells), and reads the headers back once a batch. A host round
+ * trip per level cost more than the level's kernels (bench/RESULTS.md:
+ * about 190 us a level, most of the split phase). Levels past the tree's
+ * last find zero nodes and do nothing. Levels are appended in order and a
+ * level's children in parent order, which is exactly the breadth-first
+ * numbering of ess_hierarchy_layout (hierarchy.h): the output array needs
+ * no reordering.
  *
  * A node with segment [b, e): its kept cells before b are lo(S[b]) +
  * hi(S[b]) (every earlier kept cell belongs to an earlier node), so its
@@ -52,9 +59,10 @@
  * check it.
  *
  * Memory: per cell 8 (node ids, two buffers) + 8 (S) bytes besides the
- * cells' own 24; per node of the widest level 2 x 84 (records) + 60
- * (decision) + 4 (child index) + slots; the output, 32 bytes a node, grows
- * with the tree. Phases: split (events around the levels), download. */
+ * cells' own 24; per node a level may hold (at most one per cell) 2 x 84
+ * (records) + 60 (decision) + 4 (child index) + slots; the output, 32 bytes
+ * a node, for the most nodes a tree of n cells can have (2n - 1: every leaf
+ * owns a cell). Phases: split (events around the levels), download. */
 #include <stdlib.h>
 #include <string.h>
 
@@ -68,6 +76,14 @@
 #define KP_K 8                       /* cells per lane of the reduce */
 #define KP_CH (32 * KP_K)            /* cells per warp of the reduce */
 #define KP_NONE 0xffffffffu
+#define KP_BATCH 8                   /* levels enqueued per host round trip */
+
+/* A level's sizes, in device memory: written by the level before (the
+ * root's by the host); fail is set by a level that found its arrays too
+ * small (which the bounds below rule out; checked, not assumed). */
+struct kp_head {
+    uint32_t count, cells, base, fail;   /* nodes, cells, output index of the first node */
+};
 
 /* A node of the level being built. */
 struct kp_node {
@@ -96,9 +112,10 @@ static size_t kp_slot_boxes(uint32_t count, int N)
 /* ---- reduce ------------------------------------------------------------------- */
 
 __global__ void __launch_bounds__(KP_THREADS, 3)
-    kp_reduce_kernel(const uint64_t *keys, const uint32_t *boxes, const uint32_t *node_of, uint32_t cells,
+    kp_reduce_kernel(const uint64_t *keys, const uint32_t *boxes, const uint32_t *node_of, const kp_head *h,
                      const kp_node *nodes, ess_kd_box *slots, int N)
 {
+    const uint32_t cells = h->cells;
     const int lane = threadIdx.x & 31;
     const uint64_t base = ((uint64_t)blockIdx.x * blockDim.x + threadIdx.x - lane) * KP_K;
     uint32_t run = KP_NONE;            /* the node of the running boxes */
@@ -176,18 +193,18 @@ KD_HD void kp_choose_node(const kp_node *nodes, uint32_t j, ess_kd_box *slots, i
 }
 
 __global__ void __launch_bounds__(KP_THREADS)
-    kp_choose_kernel(const kp_node *nodes, uint32_t count, ess_kd_box *slots, int N, ess_kd_choice *dec)
+    kp_choose_kernel(const kp_node *nodes, const kp_head *h, ess_kd_box *slots, int N, ess_kd_choice *dec)
 {
     const uint32_t j = blockIdx.x * blockDim.x + threadIdx.x;
-    if (j < count) kp_choose_node(nodes, j, slots, N, dec);
+    if (j < h->count) kp_choose_node(nodes, j, slots, N, dec);
 }
 
 /* ---- the scans' inputs (counting iterators through these) -------------------------- */
 
 struct kp_child_count {
     const ess_kd_choice *dec;
-    uint32_t count;
-    __host__ __device__ uint32_t operator()(uint32_t j) const { return j < count && dec[j].split ? 2u : 0u; }
+    const kp_head *h;
+    __host__ __device__ uint32_t operator()(uint32_t j) const { return j < h->count && dec[j].split ? 2u : 0u; }
 };
 
 /* The side of cell i: 0 dropped (its node is a leaf), 1 left, 2^32 right. */
@@ -202,10 +219,10 @@ struct kp_cell_side {
     const uint64_t *keys;
     const uint32_t *node_of;
     const ess_kd_choice *dec;
-    uint32_t cells;
+    const kp_head *h;
     __host__ __device__ uint64_t operator()(uint32_t i) const
     {
-        return i < cells ? kp_side(keys, node_of, dec, i) : 0ull;
+        return i < h->cells ? kp_side(keys, node_of, dec, i) : 0ull;
     }
 };
 
@@ -215,21 +232,29 @@ typedef thrust::transform_iterator<kp_cell_side, thrust::counting_iterator<uint3
 /* ---- emit, scatter ---------------------------------------------------------------- */
 
 struct kp_level {
-    uint32_t count, cells, base;   /* nodes, cells, output index of the first node */
+    uint32_t count, cells, base;   /* this level's header */
+    uint32_t out_cap, next_cap;    /* nodes the output and the next level's records hold */
     int N, deep;
     uint64_t mls3, root_vol;
 };
 
-/* Node j's output node and its children's records; node 0 also writes the
- * next level's size. */
-KD_HD void kp_emit_node(const kp_level &L, const kp_node *nodes, const ess_kd_choice *dec, const uint32_t *child,
-                        const uint64_t *S, ess_node *out, kp_node *next, uint32_t *readback, uint32_t j)
+/* The next level's header from this level's scans. */
+KD_HD kp_head kp_next_head(const kp_level &L, const uint32_t *child, const uint64_t *S)
 {
-    if (j == 0) {
-        const uint64_t t = S[L.cells];
-        readback[0] = child[L.count];
-        readback[1] = (uint32_t)t + (uint32_t)(t >> 32);
-    }
+    const uint64_t t = S[L.cells];
+    kp_head n;
+    n.count = child[L.count];
+    n.cells = (uint32_t)t + (uint32_t)(t >> 32);
+    n.base = L.base + L.count;
+    n.fail = 0;
+    return n;
+}
+
+/* Node j's output node and its children's records; 0, or 1 where the
+ * arrays are too small for them (nothing written then). */
+KD_HD int kp_emit_node(const kp_level &L, const kp_node *nodes, const ess_kd_choice *dec, const uint32_t *child,
+                       const uint64_t *S, ess_node *out, kp_node *next, uint32_t j)
+{
     const kp_node &n = nodes[j];
     const ess_kd_choice &d = dec[j];
     ess_node o;
@@ -239,8 +264,9 @@ KD_HD void kp_emit_node(const kp_level &L, const kp_node *nodes, const ess_kd_ch
     }
     o.first_child = d.split ? L.base + L.count + child[j] : 0u;
     o.parent = n.parent;
+    if ((uint64_t)L.base + j >= L.out_cap || (d.split && (uint64_t)child[j] + 2u > L.next_cap)) return 1;
     out[L.base + j] = o;
-    if (!d.split) return;
+    if (!d.split) return 0;
     const uint64_t Sb = S[n.seg_begin], Se = S[n.seg_begin + n.seg_count];
     const uint32_t lb = (uint32_t)Sb, rb = (uint32_t)(Sb >> 32), le = (uint32_t)Se, re = (uint32_t)(Se >> 32);
     for (int s = 0; s < 2; s++) {
@@ -258,14 +284,26 @@ KD_HD void kp_emit_node(const kp_level &L, const kp_node *nodes, const ess_kd_ch
         m.pad = 0;
         next[child[j] + (uint32_t)s] = m;
     }
+    return 0;
 }
 
+/* L's sizes come from the header h; the first thread writes h[1]. */
 __global__ void __launch_bounds__(KP_THREADS)
-    kp_emit_kernel(kp_level L, const kp_node *nodes, const ess_kd_choice *dec, const uint32_t *child, const uint64_t *S,
-                   ess_node *out, kp_node *next, uint32_t *readback)
+    kp_emit_kernel(kp_level L, kp_head *h, const kp_node *nodes, const ess_kd_choice *dec, const uint32_t *child,
+                   const uint64_t *S, ess_node *out, kp_node *next)
 {
     const uint32_t j = blockIdx.x * blockDim.x + threadIdx.x;
-    if (j < L.count) kp_emit_node(L, nodes, dec, child, S, out, next, readback, j);
+    L.count = h->count;
+    L.cells = h->cells;
+    L.base = h->base;
+    if (j == 0) {
+        /* fail stays as the build's memset left it or a node set it */
+        const kp_head nh = kp_next_head(L, child, S);
+        h[1].count = nh.count;
+        h[1].cells = nh.cells;
+        h[1].base = nh.base;
+    }
+    if (j < L.count && kp_emit_node(L, nodes, dec, child, S, out, next, j)) atomicOr(&h[1].fail, 1u);
 }
 
 /* Cell i into its child's segment (stable), unless its node is a leaf. */
@@ -286,12 +324,12 @@ KD_HD void kp_scatter_cell(uint32_t i, const uint64_t *keys, const uint32_t *box
 }
 
 __global__ void __launch_bounds__(KP_THREADS)
-    kp_scatter_kernel(uint32_t cells, const uint64_t *keys, const uint32_t *boxes, const uint32_t *node_of,
+    kp_scatter_kernel(const kp_head *h, const uint64_t *keys, const uint32_t *boxes, const uint32_t *node_of,
                       const kp_node *nodes, const ess_kd_choice *dec, const uint32_t *child, const uint64_t *S,
                       uint64_t *nkeys, uint32_t *nboxes, uint32_t *nnode_of)
 {
     const uint32_t i = blockIdx.x * blockDim.x + threadIdx.x;
-    if (i < cells) kp_scatter_cell(i, keys, boxes, node_of, nodes, dec, child, S, nkeys, nboxes, nnode_of);
+    if (i < h->cells) kp_scatter_cell(i, keys, boxes, node_of, nodes, dec, child, S, nkeys, nboxes, nnode_of);
 }
 
 /* ---- the builder -------------------------------------------------------------------- */
@@ -300,9 +338,12 @@ __global__ void __launch_bounds__(KP_THREADS)
 struct kp_work {
     uint32_t *node_of[2];
     uint64_t *S;
+    kp_head *heads;            /* level l (1-based) at heads[l] */
     void *temp;
     size_t temp_bytes;
 };
+
+#define KP_HEADS (ESS_HIERARCHY_MAX_HEIGHT + KP_BATCH + 2)
 
 static size_t kp_carve_work(void *base, uint64_t n, size_t temp_bytes, kp_work *w)
 {
@@ -314,32 +355,13 @@ static size_t kp_carve_work(void *base, uint64_t n, size_t temp_bytes, kp_work *
     }
     if (w) w->S = (uint64_t *)(b + off);
     off += kd_align(sizeof(uint64_t) * (size_t)(n + 1));
+    if (w) w->heads = (kp_head *)(b + off);
+    off += kd_align(sizeof(kp_head) * KP_HEADS);
     if (w) {
         w->temp = b + off;
         w->temp_bytes = temp_bytes;
     }
     return off + kd_align(temp_bytes);
-}
-
-/* Grows the output array to at least bytes, keeping its first used bytes. */
-static ess_status kp_grow_out(ess_cuda_ctx *c, size_t used, size_t bytes, ess_error *err)
-{
-    ess_cuda_kd *K = &c->kd;
-    if (K->d_out && K->out_cap >= bytes) return ESS_OK;
-    void *old = K->d_out;
-    K->d_out = NULL;
-    K->out_cap = 0;
-    ess_status st = kd_reserve(c, &K->d_out, &K->out_cap, bytes, "the k-d tree's nodes", err);
-    if (st) {
-        if (old) cudaFree(old);
-        return st;
-    }
-    if (old) {
-        cudaError_t e = used ? ess_cuda_copy(c, K->d_out, old, used, cudaMemcpyDeviceToDevice) : cudaSuccess;
-        cudaFree(old);
-        if (e != cudaSuccess) return ess_cuda_fail(err, e, "cudaMemcpyAsync(cuda kd: moving %zu bytes of nodes)", used);
-    }
-    return ESS_OK;
 }
 
 /* A per-level array of at least need elements of size bytes, doubling. */
@@ -351,6 +373,47 @@ static ess_status kp_level_array(ess_cuda_ctx *c, void **p, size_t *cap, size_t 
     return kd_reserve(c, p, cap, want > dbl ? want : dbl, what, err);
 }
 
+/* The arrays of levels that hold at most cap nodes (cap <= n); the node
+ * records of the current level, d_lvl[cur] (keep of them), are kept. */
+static ess_status kp_level_arrays(ess_cuda_ctx *c, uint32_t cap, int N, int cur, uint32_t keep, ess_error *err)
+{
+    ess_cuda_kd *K = &c->kd;
+    ess_status st = kp_level_array(c, &K->d_dec, &K->dec_cap, cap, sizeof(ess_kd_choice), "the k-d builder's decisions", err);
+    if (!st) st = kp_level_array(c, &K->d_child, &K->child_cap, (size_t)cap + 1, sizeof(uint32_t),
+                                 "the k-d builder's child indices", err);
+    if (!st) st = kp_level_array(c, &K->d_lvl[cur ^ 1], &K->lvl_cap[cur ^ 1], cap, sizeof(kp_node),
+                                 "the k-d builder's level nodes", err);
+    if (!st && keep && K->lvl_cap[cur] < (size_t)cap * sizeof(kp_node)) {
+        /* the current level's records move to a grown array (the stream is
+         * idle here: the batch before ended with a readback) */
+        void *old = K->d_lvl[cur];
+        K->d_lvl[cur] = NULL;
+        K->lvl_cap[cur] = 0;
+        st = kp_level_array(c, &K->d_lvl[cur], &K->lvl_cap[cur], cap, sizeof(kp_node), "the k-d builder's level nodes",
+                            err);
+        if (!st) {
+            cudaError_t e = ess_cuda_copy(c, K->d_lvl[cur], old, sizeof(kp_node) * (size_t)keep, cudaMemcpyDeviceToDevice);
+            if (e != cudaSuccess) st = ess_cuda_fail(err, e, "cudaMemcpyAsync(cuda kd: moving %u level nodes)", keep);
+        }
+        cudaFree(old);
+    } else if (!st && !keep) {
+        st = kp_level_array(c, &K->d_lvl[cur], &K->lvl_cap[cur], cap, sizeof(kp_node), "the k-d builder's level nodes", err);
+    }
+    if (st) return st;
+    const size_t nslots = kp_slot_boxes(cap, N);
+    if (!K->d_slots || K->slots_cap < nslots * sizeof(ess_kd_box)) {
+        char what[160];
+        size_t dbl = K->slots_cap / sizeof(ess_kd_box) * 2, want = nslots > dbl ? nslots : dbl;
+        snprintf(what, sizeof what, "the k-d builder's slots (%u nodes at %d bins)", cap, N);
+        st = kd_reserve(c, &K->d_slots, &K->slots_cap, want * sizeof(ess_kd_box), what, err);
+        if (st) return st;
+        const uint64_t all = K->slots_cap / sizeof(ess_kd_box);
+        kd_clear_kernel<<<kd_blocks(all, KP_THREADS), KP_THREADS, 0, c->stream>>>((ess_kd_box *)K->d_slots, all);
+        ESS_CU_LAUNCH(err, "cuda kd clear kernel (slots)");
+    }
+    return ESS_OK;
+}
+
 ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_hierarchy *tree, ess_phases *ph,
                                 ess_error *err)
 {
@@ -358,6 +421,7 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     const uint64_t n = K->n;
     const int N = (int)p->bins;
     kp_level L;
+    memset(&L, 0, sizeof L);
     L.N = N;
     L.deep = p->halt == ESS_HALT_DEEP;
     L.mls3 = (uint64_t)p->mls * p->mls * p->mls;
@@ -366,8 +430,8 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
      * most n + 1 items too: every node of a level owns a cell) */
     size_t tb_cells = 0, tb_nodes = 0;
     {
-        kp_side_it si(thrust::counting_iterator<uint32_t>(0), kp_cell_side{NULL, NULL, NULL, 0});
-        kp_child_it ci(thrust::counting_iterator<uint32_t>(0), kp_child_count{NULL, 0});
+        kp_side_it si(thrust::counting_iterator<uint32_t>(0), kp_cell_side{NULL, NULL, NULL, NULL});
+        kp_child_it ci(thrust::counting_iterator<uint32_t>(0), kp_child_count{NULL, NULL});
         ESS_CU(err, cub::DeviceScan::ExclusiveSum(NULL, tb_cells, si, (uint64_t *)NULL, (uint32_t)(n + 1), c->stream),
                "cub::DeviceScan::ExclusiveSum(size query, cells)");
         ESS_CU(err, cub::DeviceScan::ExclusiveSum(NULL, tb_nodes, ci, (uint32_t *)NULL, (uint32_t)(n + 1), c->stream),
@@ -380,7 +444,12 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     if (st) return st;
     kp_work W;
     kp_carve_work(K->d_work, n, temp_bytes, &W);
-    kd_small *ds = (kd_small *)K->d_small, *hs = (kd_small *)K->h_small;
+    /* the output: a tree whose every leaf owns a cell has at most 2n - 1 nodes */
+    const uint64_t out_nodes = 2 * n > 1 ? 2 * n - 1 : 1;
+    snprintf(what, sizeof what, "the k-d tree's nodes (at most %llu)", (unsigned long long)out_nodes);
+    st = kd_reserve(c, &K->d_out, &K->out_cap, sizeof(ess_node) * (size_t)out_nodes, what, err);
+    if (st) return st;
+    L.out_cap = (uint32_t)out_nodes;
 
     ESS_CU(err, cudaEventRecord(K->ev[0], c->stream), "cudaEventRecord(cuda kd split)");
     /* the root */
@@ -395,10 +464,13 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     root.parent = UINT32_MAX;
     root.depth = 1;
     root.halts = ess_kd_halts(L.root_vol, 1, L.deep, L.root_vol);
-    int nb = 0;   /* node records of this level: d_lvl[nb] */
-    st = kp_level_array(c, &K->d_lvl[0], &K->lvl_cap[0], 1, sizeof(kp_node), "the k-d builder's level nodes", err);
+    st = kp_level_arrays(c, 1, N, 0, 0, err);
     if (st) return st;
+    const kp_head root_head = {1u, (uint32_t)n, 0u, 0u};
     ESS_CU(err, ess_cuda_copy(c, K->d_lvl[0], &root, sizeof root, cudaMemcpyHostToDevice), "cudaMemcpyAsync(cuda kd root)");
+    ESS_CU(err, cudaMemsetAsync(W.heads, 0, sizeof(kp_head) * KP_HEADS, c->stream), "cudaMemsetAsync(cuda kd headers)");
+    ESS_CU(err, ess_cuda_copy(c, &W.heads[1], &root_head, sizeof root_head, cudaMemcpyHostToDevice),
+           "cudaMemcpyAsync(cuda kd root's header)");
     ESS_CU(err, cudaMemsetAsync(W.node_of[0], 0, sizeof(uint32_t) * (size_t)n, c->stream),
            "cudaMemsetAsync(cuda kd root's cells)");
 
@@ -410,73 +482,76 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     /* from here until the last level's choose, slots may hold boxes */
     K->slots_dirty = 1;
 
+    /* Batches of KP_BATCH levels: the first level's nodes (count) and cells
+     * are known on the host, the later ones only bounded. */
     uint32_t count = 1, cells = (uint32_t)n, base = 0;
-    int cc = K->cur, cn = 0;   /* cells: keys[cc]/boxes[cc], node_of[cn] */
-    for (int level = 1; count; level++) {
-        if (level > ESS_HIERARCHY_MAX_HEIGHT || (uint64_t)base + count > 2 * n)
-            return ess_fail(err, ESS_E_INTERNAL, "cuda kd parallel: level %d with %u nodes after %u (%llu cells)", level,
-                            count, base, (unsigned long long)n);
-        /* this level's arrays; the next level has at most 2 count nodes */
-        size_t out_need = sizeof(ess_node) * ((size_t)base + count);
-        st = kp_grow_out(c, sizeof(ess_node) * (size_t)base, out_need > K->out_cap ? 2 * out_need : out_need, err);
-        if (!st) st = kp_level_array(c, &K->d_dec, &K->dec_cap, count, sizeof(ess_kd_choice), "the k-d builder's decisions", err);
-        if (!st) st = kp_level_array(c, &K->d_child, &K->child_cap, (size_t)count + 1, sizeof(uint32_t),
-                                     "the k-d builder's child indices", err);
-        if (!st) st = kp_level_array(c, &K->d_lvl[nb ^ 1], &K->lvl_cap[nb ^ 1], 2 * (size_t)count, sizeof(kp_node),
-                                     "the k-d builder's level nodes", err);
-        if (st) return st;
-        const size_t nslots = kp_slot_boxes(count, N);
-        if (!K->d_slots || K->slots_cap < nslots * sizeof(ess_kd_box)) {
-            size_t dbl = K->slots_cap / sizeof(ess_kd_box) * 2, want = nslots > dbl ? nslots : dbl;
-            snprintf(what, sizeof what, "the k-d builder's slots (%u nodes at %d bins)", count, N);
-            st = kd_reserve(c, &K->d_slots, &K->slots_cap, want * sizeof(ess_kd_box), what, err);
-            if (st) return st;
-            const uint64_t all = K->slots_cap / sizeof(ess_kd_box);
-            kd_clear_kernel<<<kd_blocks(all, KP_THREADS), KP_THREADS, 0, c->stream>>>((ess_kd_box *)K->d_slots, all);
-            ESS_CU_LAUNCH(err, "cuda kd clear kernel (slots)");
+    int nb = 0, cc = K->cur, cn = 0;   /* node records d_lvl[nb]; cells keys[cc]/boxes[cc], node_of[cn] */
+    int level = 1;
+    while (count) {
+        if (level > ESS_HIERARCHY_MAX_HEIGHT)
+            return ess_fail(err, ESS_E_INTERNAL, "cuda kd parallel: still %u nodes at level %d", count, level);
+        /* level level + k holds at most min(cells, count 2^k) nodes: every
+         * node owns a cell, and cells only leave */
+        uint32_t bound[KP_BATCH + 1];
+        for (int k = 0; k <= KP_BATCH; k++) {
+            uint64_t b = (uint64_t)count << k;
+            bound[k] = (uint32_t)(b < cells ? b : cells);
         }
-        const kp_node *nodes = (const kp_node *)K->d_lvl[nb];
-        kp_node *next = (kp_node *)K->d_lvl[nb ^ 1];
+        st = kp_level_arrays(c, bound[KP_BATCH], N, nb, count, err);
+        if (st) return st;
+        const unsigned rblocks = kd_blocks(((uint64_t)cells + KP_CH - 1) / KP_CH * 32, KP_THREADS);
+        const unsigned cblocks = kd_blocks(cells, KP_THREADS);
         ess_kd_choice *dec = (ess_kd_choice *)K->d_dec;
         uint32_t *child = (uint32_t *)K->d_child;
         ess_kd_box *slots = (ess_kd_box *)K->d_slots;
-        const uint64_t *keys = K->keys[cc];
-        const uint32_t *boxes = K->boxes[cc];
-        const uint32_t *node_of = W.node_of[cn];
-        L.count = count;
-        L.cells = cells;
-        L.base = base;
-
-        const unsigned rblocks = kd_blocks(((uint64_t)cells + KP_CH - 1) / KP_CH * 32, KP_THREADS);
-        kp_reduce_kernel<<<rblocks, KP_THREADS, 0, c->stream>>>(keys, boxes, node_of, cells, nodes, slots, N);
-        ESS_CU_LAUNCH(err, "cuda kd parallel reduce kernel");
-        kp_choose_kernel<<<kd_blocks(count, KP_THREADS), KP_THREADS, 0, c->stream>>>(nodes, count, slots, N, dec);
-        ESS_CU_LAUNCH(err, "cuda kd parallel choose kernel");
-        size_t tb = W.temp_bytes;
-        kp_child_it ci(thrust::counting_iterator<uint32_t>(0), kp_child_count{dec, count});
-        ESS_CU(err, cub::DeviceScan::ExclusiveSum(W.temp, tb, ci, child, count + 1, c->stream),
-               "cub::DeviceScan::ExclusiveSum(child counts of %u nodes)", count);
-        tb = W.temp_bytes;
-        kp_side_it si(thrust::counting_iterator<uint32_t>(0), kp_cell_side{keys, node_of, dec, cells});
-        ESS_CU(err, cub::DeviceScan::ExclusiveSum(W.temp, tb, si, W.S, cells + 1, c->stream),
-               "cub::DeviceScan::ExclusiveSum(sides of %u cells)", cells);
-        kp_emit_kernel<<<kd_blocks(count, KP_THREADS), KP_THREADS, 0, c->stream>>>(L, nodes, dec, child, W.S,
-                                                                                 (ess_node *)K->d_out, next, ds->next);
-        ESS_CU_LAUNCH(err, "cuda kd parallel emit kernel");
-        kp_scatter_kernel<<<kd_blocks(cells, KP_THREADS), KP_THREADS, 0, c->stream>>>(
-            cells, keys, boxes, node_of, nodes, dec, child, W.S, K->keys[cc ^ 1], K->boxes[cc ^ 1], W.node_of[cn ^ 1]);
-        ESS_CU_LAUNCH(err, "cuda kd parallel scatter kernel");
-        ESS_CU(err, ess_cuda_copy(c, hs->next, ds->next, sizeof hs->next, cudaMemcpyDeviceToHost),
-               "cuda kd parallel level %d (%u nodes, %u cells)", level, count, cells);
-        base += count;
-        if (hs->next[0] > 2 * count || hs->next[1] > cells || (hs->next[0] == 0) != (hs->next[1] == 0))
-            return ess_fail(err, ESS_E_INTERNAL, "cuda kd parallel: level %d of %u nodes and %u cells gave %u and %u",
-                            level, count, cells, hs->next[0], hs->next[1]);
-        count = hs->next[0];
-        cells = hs->next[1];
-        nb ^= 1;
-        cc ^= 1;
-        cn ^= 1;
+        for (int k = 0; k < KP_BATCH; k++) {
+            kp_head *h = &W.heads[level + k];
+            const kp_node *nodes = (const kp_node *)K->d_lvl[nb];
+            kp_node *next = (kp_node *)K->d_lvl[nb ^ 1];
+            const uint64_t *keys = K->keys[cc];
+            const uint32_t *boxes = K->boxes[cc];
+            const uint32_t *node_of = W.node_of[cn];
+            const unsigned nblocks = kd_blocks(bound[k], KP_THREADS);
+            L.next_cap = bound[k + 1];
+            kp_reduce_kernel<<<rblocks, KP_THREADS, 0, c->stream>>>(keys, boxes, node_of, h, nodes, slots, N);
+            ESS_CU_LAUNCH(err, "cuda kd parallel reduce kernel");
+            kp_choose_kernel<<<nblocks, KP_THREADS, 0, c->stream>>>(nodes, h, slots, N, dec);
+            ESS_CU_LAUNCH(err, "cuda kd parallel choose kernel");
+            size_t tb = W.temp_bytes;
+            kp_child_it ci(thrust::counting_iterator<uint32_t>(0), kp_child_count{dec, h});
+            ESS_CU(err, cub::DeviceScan::ExclusiveSum(W.temp, tb, ci, child, bound[k] + 1, c->stream),
+                   "cub::DeviceScan::ExclusiveSum(child counts of up to %u nodes)", bound[k]);
+            tb = W.temp_bytes;
+            kp_side_it si(thrust::counting_iterator<uint32_t>(0), kp_cell_side{keys, node_of, dec, h});
+            ESS_CU(err, cub::DeviceScan::ExclusiveSum(W.temp, tb, si, W.S, cells + 1, c->stream),
+                   "cub::DeviceScan::ExclusiveSum(sides of up to %u cells)", cells);
+            kp_emit_kernel<<<nblocks, KP_THREADS, 0, c->stream>>>(L, h, nodes, dec, child, W.S, (ess_node *)K->d_out,
+                                                                  next);
+            ESS_CU_LAUNCH(err, "cuda kd parallel emit kernel");
+            kp_scatter_kernel<<<cblocks, KP_THREADS, 0, c->stream>>>(
+                h, keys, boxes, node_of, nodes, dec, child, W.S, K->keys[cc ^ 1], K->boxes[cc ^ 1], W.node_of[cn ^ 1]);
+            ESS_CU_LAUNCH(err, "cuda kd parallel scatter kernel");
+            nb ^= 1;
+            cc ^= 1;
+            cn ^= 1;
+        }
+        /* the batch's headers: every level checked as the per-level loop did */
+        kp_head hh[KP_BATCH + 1];
+        ESS_CU(err, ess_cuda_copy(c, hh, &W.heads[level], sizeof hh, cudaMemcpyDeviceToHost),
+               "cuda kd parallel levels %d..%d (%u nodes, %u cells at the first)", level, level + KP_BATCH - 1, count,
+               cells);
+        for (int k = 0; k < KP_BATCH; k++) {
+            const kp_head &a = hh[k], &b = hh[k + 1];
+            if (b.fail || b.count > 2 * a.count || b.count > bound[k + 1] || b.cells > a.cells ||
+                (b.count == 0) != (b.cells == 0) || b.base != a.base + a.count || (uint64_t)b.base + b.count > out_nodes)
+                return ess_fail(err, ESS_E_INTERNAL,
+                                "cuda kd parallel: level %d of %u nodes and %u cells gave %u and %u%s", level + k,
+                                a.count, a.cells, b.count, b.cells, b.fail ? " (arrays too small)" : "");
+        }
+        count = hh[KP_BATCH].count;
+        cells = hh[KP_BATCH].cells;
+        base = hh[KP_BATCH].base;
+        level += KP_BATCH;
     }
     ESS_CU(err, cudaEventRecord(K->ev[1], c->stream), "cudaEventRecord(cuda kd split)");
     ESS_CU(err, cudaEventSynchronize(K->ev[1]), "cuda kd parallel split");

@@ -2,7 +2,7 @@
 # bench/ab.sh: an A/B of two builds of essbench on the same machine, run
 # alternately (A B A B ...) so that drift on the machine hits both alike.
 # Not a test. Per run one line on stdout:
-#   AB <label> <data set> <structure> <rep> fps=<fps> ms_mean=<ms> samples=<n>
+#   AB <label> <data set> <structure> <rep> fps=<fps> ms_mean=<ms> samples=<n> build_ms=<ms>
 # from essbench's one-line summary.
 #
 # Environment: A_BUILD, B_BUILD (build directories, each with essbench and
@@ -32,8 +32,9 @@ for set in ${AB_SETS:-nbody1k}; do
                 fps=$(echo "$line" | sed -n 's/.* fps=\([^ ]*\).*/\1/p')
                 ms=$(echo "$line" | sed -n 's/.* ms_mean=\([^ ]*\).*/\1/p')
                 smp=$(echo "$line" | sed -n 's/.* samples_per_frame=\([^ ]*\).*/\1/p')
+                bms=$(echo "$line" | sed -n 's/.* build_ms=\([^ ]*\).*/\1/p')
                 if [ -n "$fps" ]; then
-                    echo "AB $label $set $s $rep fps=$fps ms_mean=$ms samples=$smp"
+                    echo "AB $label $set $s $rep fps=$fps ms_mean=$ms samples=$smp build_ms=$bms"
                 else
                     echo "AB $label $set $s $rep failed: $line"
                 fi

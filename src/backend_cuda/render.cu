@@ -68,17 +68,12 @@ __global__ void __launch_bounds__(RD_MAX_THREADS, 4) render_kernel(S sample, ren
     const bool live = in_image && ess_ray_box(&r, lo, a.cam.dims, &t0, &t1);
     /* a tree leaf's samples: marched (TREE) or walked through the cells
      * inside the leaf's widened interval, clipped to the volume's (HYBRID,
-     * render.c's trace_tree with a grid: one walk for all the leaves,
-     * started afresh only where a leaf begins beyond its current cell) */
-    ess_cuda_cell_walk cw;
-    bool walking = false;
+     * render.c's trace_tree with a grid) */
     auto leaf = [&](float ta, float tb, float eps, int32_t k0, int32_t k1) -> int {
         if constexpr (TRAV == TRAV_HYBRID) {
             const float ea = __fsub_rn(ta, eps), eb = __fadd_rn(tb, eps);
-            const float from = ea > t0 ? ea : t0;
-            if (!walking || from > ess_cuda_cell_walk_next(cw)) ess_cuda_cell_walk_start(cw, a.g, r, from);
-            walking = true;
-            return ess_cuda_cell_walk_to(cw, sample, tf, a.m, a.g, r, t0, eb < t1 ? eb : t1, k0, k1, acc, n);
+            return ess_cuda_walk_cells(sample, tf, a.m, a.g, r, t0, ea > t0 ? ea : t0, eb < t1 ? eb : t1, k0, k1,
+                                       acc, n);
         } else {
             return ess_cuda_march_range(sample, tf, a.m, r, t0, k0, k1, acc, n);
         }

@@ -154,71 +154,47 @@ __device__ __forceinline__ void ess_cuda_dda_advance(ess_cuda_dda_axis &x, float
     x.tnext = ess_cuda_dda_plane(x, C);
 }
 
-/* A walk through the cells (the OpenMP backend's cell_walk, step for
- * step): started at some t_from, then taken on to one t_to after another
- * (the hybrid: the end of each tree leaf), stopping in the cell that holds
- * t_to, so that the next leaf goes on from the same cell. The ray is cut
- * at the cell planes into segments [ta, tb) whose boundaries neighbours
- * share (tb = min(plane, t_to), never below ta); visible cells take the
- * samples [first(ta), first(tb)) of the lattice from t_enter, further
- * limited to [k_lo, k_hi). The segments tile the samples of the walk, so
+/* The OpenMP backend's walk_cells, step for step: the ray from t_from to
+ * t_to is cut at the cell planes into segments [ta, tb) whose boundaries
+ * neighbours share (tb = min(plane, t_to), never below ta); visible cells
+ * take the samples [first(ta), first(tb)) of the lattice from t_enter,
+ * further limited to [k_lo, k_hi) (the hybrid walks the cells inside one
+ * tree leaf at a time). The segments tile the samples of [t_from, t_to), so
  * skipping only drops samples of cells whose whole halo range has alpha 0,
  * and CPU and GPU take the same samples. The three axes are separate
  * variables: an array indexed by the chosen axis would live in local
- * memory. */
-struct ess_cuda_cell_walk {
-    ess_cuda_dda_axis X, Y, Z;
-    float ta;   /* where the current cell's segment starts */
-};
-
-__device__ __forceinline__ void ess_cuda_cell_walk_start(ess_cuda_cell_walk &w, const ess_cuda_grid_view &g,
-                                                         const ess_ray &r, float t_from)
-{
-    w.X = ess_cuda_dda_init(r.o[0], r.d[0], t_from, g.cell, g.cells[0]);
-    w.Y = ess_cuda_dda_init(r.o[1], r.d[1], t_from, g.cell, g.cells[1]);
-    w.Z = ess_cuda_dda_init(r.o[2], r.d[2], t_from, g.cell, g.cells[2]);
-    w.ta = t_from;
-}
-
-/* The next plane crossing (the OpenMP backend's choice, ties included). */
-__device__ __forceinline__ int ess_cuda_cell_walk_axis(const ess_cuda_cell_walk &w)
-{
-    return w.X.tnext < w.Y.tnext ? (w.X.tnext < w.Z.tnext ? 0 : 2) : (w.Y.tnext < w.Z.tnext ? 1 : 2);
-}
-
-__device__ __forceinline__ float ess_cuda_cell_walk_next(const ess_cuda_cell_walk &w)
-{
-    const int ax = ess_cuda_cell_walk_axis(w);
-    return ax == 0 ? w.X.tnext : (ax == 1 ? w.Y.tnext : w.Z.tnext);
-}
-
-/* Walks on to t_to; returns 1 when the ray terminated. */
+ * memory. Returns 1 when the ray terminated. */
 template <class S, class TF>
-__device__ __forceinline__ int ess_cuda_cell_walk_to(ess_cuda_cell_walk &w, const S &sample, const TF &tf,
-                                                     const ess_cuda_march &m, const ess_cuda_grid_view &g,
-                                                     const ess_ray &r, float t_enter, float t_to, int32_t k_lo,
-                                                     int32_t k_hi, ess_cuda_acc &acc, uint32_t &n)
+__device__ __forceinline__ int ess_cuda_walk_cells(const S &sample, const TF &tf, const ess_cuda_march &m,
+                                                   const ess_cuda_grid_view &g, const ess_ray &r, float t_enter,
+                                                   float t_from, float t_to, int32_t k_lo, int32_t k_hi,
+                                                   ess_cuda_acc &acc, uint32_t &n)
 {
     const float C = g.cell;
+    ess_cuda_dda_axis X = ess_cuda_dda_init(r.o[0], r.d[0], t_from, C, g.cells[0]);
+    ess_cuda_dda_axis Y = ess_cuda_dda_init(r.o[1], r.d[1], t_from, C, g.cells[1]);
+    ess_cuda_dda_axis Z = ess_cuda_dda_init(r.o[2], r.d[2], t_from, C, g.cells[2]);
     const size_t sy = (size_t)g.cells[0], sz = sy * (size_t)g.cells[1];
+    float ta = t_from;
     for (;;) {
-        const int ax = ess_cuda_cell_walk_axis(w);
-        float tn = ax == 0 ? w.X.tnext : (ax == 1 ? w.Y.tnext : w.Z.tnext);
+        /* The OpenMP backend's choice, ties included. */
+        int ax = X.tnext < Y.tnext ? (X.tnext < Z.tnext ? 0 : 2) : (Y.tnext < Z.tnext ? 1 : 2);
+        float tn = ax == 0 ? X.tnext : (ax == 1 ? Y.tnext : Z.tnext);
         float tb = tn < t_to ? tn : t_to;
-        if (tb < w.ta) tb = w.ta;
+        if (tb < ta) tb = ta;
         /* Lattice indices only where samples are taken: first() is a pure
          * function of the boundary, so skipped cells need no division. */
-        if (__ldg(g.visible + (size_t)w.Z.cell * sz + (size_t)w.Y.cell * sy + (size_t)w.X.cell)) {
-            int32_t k0 = ess_lattice_first(w.ta, t_enter, m.dt), k1 = ess_lattice_first(tb, t_enter, m.dt);
+        if (__ldg(g.visible + (size_t)Z.cell * sz + (size_t)Y.cell * sy + (size_t)X.cell)) {
+            int32_t k0 = ess_lattice_first(ta, t_enter, m.dt), k1 = ess_lattice_first(tb, t_enter, m.dt);
             k0 = k0 < k_lo ? k_lo : k0;
             k1 = k1 > k_hi ? k_hi : k1;
             if (k1 > k0 && ess_cuda_march_range(sample, tf, m, r, t_enter, k0, k1, acc, n)) return 1;
         }
         if (tb >= t_to) return 0;
-        w.ta = tb;
-        if (ax == 0) ess_cuda_dda_advance(w.X, C);
-        else if (ax == 1) ess_cuda_dda_advance(w.Y, C);
-        else ess_cuda_dda_advance(w.Z, C);
+        ta = tb;
+        if (ax == 0) ess_cuda_dda_advance(X, C);
+        else if (ax == 1) ess_cuda_dda_advance(Y, C);
+        else ess_cuda_dda_advance(Z, C);
     }
 }
 
@@ -229,9 +205,7 @@ __device__ __forceinline__ void ess_cuda_march_grid(const S &sample, const TF &t
                                                     const ess_cuda_grid_view &g, const ess_ray &r,
                                                     float t0, float t1, ess_cuda_acc &acc, uint32_t &n)
 {
-    ess_cuda_cell_walk w;
-    ess_cuda_cell_walk_start(w, g, r, t0);
-    ess_cuda_cell_walk_to(w, sample, tf, m, g, r, t0, t1, 0, INT32_MAX, acc, n);
+    ess_cuda_walk_cells(sample, tf, m, g, r, t0, t0, t1, 0, INT32_MAX, acc, n);
 }
 
 #endif

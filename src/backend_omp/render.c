@@ -120,86 +120,63 @@ static void trace_naive(const omp_ctx *c, march_fn march, const ess_ray *r, floa
     march(c, r, t0, dt, ert, 0, ess_lattice_first(t1, t0, dt), acc);
 }
 
-/* 3-D DDA over the macro cells: the ray cut at the cell planes into
- * segments [ta, tb) whose ends neighbours share, so the visible segments'
- * samples are exactly the lattice's. A walk is started at some t_from and
- * then taken on to one t_to after another (the hybrid: the end of each
- * tree leaf it crosses); the segment it stops in is kept, so that the next
- * leaf goes on from the same cell. */
-typedef struct {
-    int32_t cell[3], step[3];
-    float tnext[3];   /* the next plane crossing per axis */
-    float ta;         /* where the current cell's segment starts */
-} cell_walk;
-
-static void cell_walk_start(cell_walk *w, const ess_grid *g, const ess_ray *r, float t_from)
+/* 3-D DDA over the macro cells between t_from and t_to; segment ends are
+ * shared between neighbours so the visible segments' samples are exactly the
+ * lattice's. Samples are further limited to [k_lo, k_hi) (the hybrid walks
+ * the cells inside one tree leaf at a time). Returns 1 once ERT fires. */
+static int walk_cells(const omp_ctx *c, march_fn march, const ess_grid *g, const ess_ray *r, float t_enter,
+                      float t_from, float t_to, int32_t k_lo, int32_t k_hi, float dt, float ert, accum *acc)
 {
     const float C = (float)g->cell;
+    int32_t cell[3], step[3];
+    float tnext[3];
     for (int a = 0; a < 3; a++) {
         float p = r->o[a] + r->d[a] * t_from;
         int32_t ci = (int32_t)floorf(p / C);
         int32_t top = (int32_t)g->cells[a] - 1;
-        w->cell[a] = ci < 0 ? 0 : (ci > top ? top : ci);
+        cell[a] = ci < 0 ? 0 : (ci > top ? top : ci);
         if (r->d[a] > 0.0f) {
-            w->step[a] = 1;
-            w->tnext[a] = ((float)(w->cell[a] + 1) * C - r->o[a]) / r->d[a];
+            step[a] = 1;
+            tnext[a] = ((float)(cell[a] + 1) * C - r->o[a]) / r->d[a];
         } else if (r->d[a] < 0.0f) {
-            w->step[a] = -1;
-            w->tnext[a] = ((float)w->cell[a] * C - r->o[a]) / r->d[a];
+            step[a] = -1;
+            tnext[a] = ((float)cell[a] * C - r->o[a]) / r->d[a];
         } else {
-            w->step[a] = 0;
-            w->tnext[a] = INFINITY;
+            step[a] = 0;
+            tnext[a] = INFINITY;
         }
     }
-    w->ta = t_from;
-}
-
-/* The axis whose plane comes next (ties: the higher axis). */
-static int cell_walk_axis(const cell_walk *w)
-{
-    const float *t = w->tnext;
-    return t[0] < t[1] ? (t[0] < t[2] ? 0 : 2) : (t[1] < t[2] ? 1 : 2);
-}
-
-/* Walks on to t_to, marching the visible cells' samples, limited to
- * [k_lo, k_hi), of the lattice from t_enter; stops in the cell that holds
- * t_to. Returns 1 once ERT fires. */
-static int cell_walk_to(cell_walk *w, const omp_ctx *c, march_fn march, const ess_grid *g, const ess_ray *r,
-                        float t_enter, float t_to, int32_t k_lo, int32_t k_hi, float dt, float ert, accum *acc)
-{
-    const float C = (float)g->cell;
     const uint64_t sy = g->cells[0], sz = (uint64_t)g->cells[0] * g->cells[1];
+    float ta = t_from;
     for (;;) {
-        const int ax = cell_walk_axis(w);
-        float tb = w->tnext[ax] < t_to ? w->tnext[ax] : t_to;
-        if (tb < w->ta) tb = w->ta;
-        if (g->visible[(uint64_t)w->cell[2] * sz + (uint64_t)w->cell[1] * sy + (uint64_t)w->cell[0]]) {
-            int32_t k0 = ess_lattice_first(w->ta, t_enter, dt), k1 = ess_lattice_first(tb, t_enter, dt);
+        int ax = tnext[0] < tnext[1] ? (tnext[0] < tnext[2] ? 0 : 2) : (tnext[1] < tnext[2] ? 1 : 2);
+        float tb = tnext[ax] < t_to ? tnext[ax] : t_to;
+        if (tb < ta) tb = ta;
+        if (g->visible[(uint64_t)cell[2] * sz + (uint64_t)cell[1] * sy + (uint64_t)cell[0]]) {
+            int32_t k0 = ess_lattice_first(ta, t_enter, dt), k1 = ess_lattice_first(tb, t_enter, dt);
             if (k0 < k_lo) k0 = k_lo;
             if (k1 > k_hi) k1 = k_hi;
             if (k1 > k0 && march(c, r, t_enter, dt, ert, k0, k1, acc)) return 1;
         }
         if (tb >= t_to) return 0;
-        w->ta = tb;
-        w->cell[ax] += w->step[ax];
-        if (w->cell[ax] < 0 || w->cell[ax] >= (int32_t)g->cells[ax]) {
+        ta = tb;
+        cell[ax] += step[ax];
+        if (cell[ax] < 0 || cell[ax] >= (int32_t)g->cells[ax]) {
             /* Rounding put the exit plane before t_to: the rest of the ray
              * still belongs to the last cell, so stay in it. */
-            w->cell[ax] -= w->step[ax];
-            w->tnext[ax] = INFINITY;
+            cell[ax] -= step[ax];
+            tnext[ax] = INFINITY;
             continue;
         }
-        float plane = (float)(w->step[ax] > 0 ? w->cell[ax] + 1 : w->cell[ax]) * C;
-        w->tnext[ax] = (plane - r->o[ax]) / r->d[ax];
+        float plane = (float)(step[ax] > 0 ? cell[ax] + 1 : cell[ax]) * C;
+        tnext[ax] = (plane - r->o[ax]) / r->d[ax];
     }
 }
 
 static void trace_grid(const omp_ctx *c, march_fn march, const ess_grid *g, const ess_ray *r, float t0,
                        float t1, float dt, float ert, accum *acc)
 {
-    cell_walk w;
-    cell_walk_start(&w, g, r, t0);
-    cell_walk_to(&w, c, march, g, r, t0, t1, 0, INT32_MAX, dt, ert, acc);
+    walk_cells(c, march, g, r, t0, t0, t1, 0, INT32_MAX, dt, ert, acc);
 }
 
 /* Hierarchy traversal: children front to back by entry distance, a short
@@ -211,13 +188,7 @@ static void trace_grid(const omp_ctx *c, march_fn march, const ess_grid *g, cons
 #define TREE_STACK 256
 
 /* With a grid (hybrid), a leaf is not marched whole: the cells inside it
- * are walked and only the visible ones marched. One walk serves all the
- * ray's leaves: a leaf that begins inside the cell the walk stopped in
- * goes on from there (leaves that touch share no cell twice, and no
- * division restarts the walk); one that begins beyond it (a gap between
- * leaves) starts the walk afresh at its entry. The samples a leaf takes
- * are [k0, k1) either way, k0 at or past the cursor, which is at or past
- * every sample before the walk's current segment. */
+ * are walked and only the visible ones marched. */
 static void trace_tree(const omp_ctx *c, march_fn march, const ess_hierarchy *h, const ess_grid *g,
                        const ess_ray *r, float t0, float t1, float dt, float ert, accum *acc)
 {
@@ -226,8 +197,6 @@ static void trace_tree(const omp_ctx *c, march_fn march, const ess_hierarchy *h,
     const float eps = 1e-4f * dt;
     int32_t cursor = 0;
     const int32_t k_end = ess_lattice_first(t1, t0, dt);
-    cell_walk w;
-    int walking = 0;
     int sp = 0;
     float ta, tb;
     const ess_node *n = &h->nodes[0];
@@ -253,9 +222,7 @@ static void trace_tree(const omp_ctx *c, march_fn march, const ess_hierarchy *h,
             cursor = k1;
             if (g) {
                 float from = ta - eps > t0 ? ta - eps : t0, to = tb + eps < t1 ? tb + eps : t1;
-                if (!walking || from > w.tnext[cell_walk_axis(&w)]) cell_walk_start(&w, g, r, from);
-                walking = 1;
-                if (cell_walk_to(&w, c, march, g, r, t0, to, k0, k1, dt, ert, acc)) return;
+                if (walk_cells(c, march, g, r, t0, from, to, k0, k1, dt, ert, acc)) return;
             } else if (march(c, r, t0, dt, ert, k0, k1, acc)) {
                 return;
             }

@@ -94,7 +94,7 @@ if [ "${TESTS:-1}" = cuda ]; then
         echo "== $t"
         ESSBENCH_PLUGIN_PATH=$BUILD timeout "${TEST_TIMEOUT:-300}" "$t" || { e=$?; rc=1; echo "== $t: exit $e"; }
     done >"$OUTDIR/tests.log" 2>&1
-    grep -E '^== |^\[  (FAILED|SKIPPED|PASSED) \]|case [0-9]' "$OUTDIR/tests.log" | head -60
+    grep -E '^== |^\[  (FAILED|SKIPPED|PASSED) *\]|case [0-9]' "$OUTDIR/tests.log" | head -60
     # On a GPU machine a skipped GPU test is a driver or device problem, not
     # a pass: say so, and fail (test_no_device is the one that skips where a
     # device is there; cmocka's summary lines count, they name no test).

@@ -263,8 +263,11 @@ __device__ __forceinline__ void ess_cuda_trace_tree_warp(const ess_node *nodes, 
                 continue;
             }
         }
-        /* next: the most recent far child that some lane hits */
+        /* next: the most recent far child that some lane hits (none once
+         * every lane's ray has terminated: the rest of the stack is only
+         * entries that nobody takes) */
         bool found = false;
+        if (!__any_sync(all, alive)) return;
         while (sp > 0) {
             const uint32_t e = stack[--sp];
             const ess_cuda_node n = ess_cuda_node_load(nodes, e & ~ESS_CUDA_HIT);

@@ -8,16 +8,15 @@
  * node_of array names each cell's node. Per level, with count nodes and
  * cells cells (nothing on the host depends on a node):
  *
- *   reduce   a warp per 256 consecutive cells, a lane per 8 of them: each
- *            lane folds its cells into one running box per axis while
- *            (node, slot) stays the same (consecutive cells of a segment
- *            are Morton neighbours, so it mostly does), and flushes it with
- *            atomic min/max into the node's slots in global memory; the
- *            lanes' last boxes are first united per (node, slot) across
- *            the warp (match and reduce) and flushed once each. No shared
- *            memory: the cost does not grow with --bins, and a level of a
- *            million two-cell nodes costs what a level of one big node
- *            costs.
+ *   reduce   a warp per 256 consecutive cells: each lane folds its cells
+ *            into one running box per axis while (node, slot) stays the
+ *            same (consecutive cells of a segment are Morton neighbours, so
+ *            it mostly does), and flushes it with atomic min/max into the
+ *            node's slots in global memory; a warp whose lanes all end on
+ *            the same (node, slot) first unites their boxes with shuffles
+ *            and flushes once. No shared memory: the cost does not grow
+ *            with --bins, and a level of a million two-cell nodes costs
+ *            what a level of one big node costs.
  *   choose   a thread per node: ess_kd_choose on its slots (read in place),
  *            then the slots are cleared for the next level (all slots are
  *            empty at the start of every level: a fresh allocation is
@@ -126,9 +125,7 @@ __global__ void __launch_bounds__(KP_THREADS, 3)
     ess_kd_plan plan;
     int halts = 1;
     for (int k = 0; k < KP_K; k++) {
-        /* a lane's cells are consecutive: Morton neighbours, mostly of one
-         * node and slot, so that a lane mostly ends with one run */
-        const uint64_t i = base + (uint64_t)lane * KP_K + (uint64_t)k;
+        const uint64_t i = base + (uint64_t)k * 32 + (uint64_t)lane;
         if (i >= cells) break;
         const uint32_t j = node_of[i];
         if (j != cj) {
@@ -154,27 +151,24 @@ __global__ void __launch_bounds__(KP_THREADS, 3)
         }
         run = j;
     }
-    /* The lanes' last runs: one flush per (node, slot) of the warp. */
+    /* The lanes' last runs: one flush for the warp where they all agree. */
     const int valid = run != KP_NONE;
-#if __CUDA_ARCH__ >= 800
+    const unsigned vm = __ballot_sync(KD_FULL, valid);
+    if (!vm) return;
+    const int leader = __ffs((int)vm) - 1;
+    const uint32_t lj = __shfl_sync(KD_FULL, run, leader);
 #pragma unroll
     for (int a = 0; a < 3; a++) {
-        const unsigned long long key = valid ? ((unsigned long long)run << 32) | (uint32_t)rs[a] : ~0ull;
-        const unsigned group = __match_any_sync(KD_FULL, key);
-        if (!valid) continue;
-        ess_kd_box b;
-#pragma unroll
-        for (int c = 0; c < 3; c++) {
-            b.lo[c] = __reduce_min_sync(group, acc[a].lo[c]);
-            b.hi[c] = __reduce_max_sync(group, acc[a].hi[c]);
+        const int32_t ls = __shfl_sync(KD_FULL, rs[a], leader);
+        if (__all_sync(KD_FULL, !valid || (run == lj && rs[a] == ls))) {
+            ess_kd_box b = acc[a];
+            if (!valid) ess_kd_box_clear(&b);
+            kd_warp_union(b);
+            if (lane == leader) kd_atomic_union(kp_slots_of(slots, lj, N) + a * ESS_KD_MAX_SLOTS + ls, b);
+        } else if (valid) {
+            kd_atomic_union(kp_slots_of(slots, run, N) + a * ESS_KD_MAX_SLOTS + rs[a], acc[a]);
         }
-        if (lane == __ffs((int)group) - 1) kd_atomic_union(kp_slots_of(slots, run, N) + a * ESS_KD_MAX_SLOTS + rs[a], b);
     }
-#else
-    /* (no warp reductions before sm_80: each lane flushes its own) */
-    if (valid)
-        for (int a = 0; a < 3; a++) kd_atomic_union(kp_slots_of(slots, run, N) + a * ESS_KD_MAX_SLOTS + rs[a], acc[a]);
-#endif
 }
 
 /* ---- choose ------------------------------------------------------------------- */

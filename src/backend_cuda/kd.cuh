@@ -1,54 +1,15 @@
 /* What the CUDA k-d builders share (kd_cells.cu, kd_binned.cu,
  * kd_parallel.cu, hybrid.cu): the macro cells' encoding, box atomics and
  * the memory helpers. The split rule itself is include/essbench/kd_rule.h,
- * the same code the OpenMP builders and the tests run.
- *
- * A non-empty 8^3 cell is a pair (key, box): key its Morton code (x in bit
- * 0 of each bit triple, 21 bits per axis), box its tight voxel box inside
- * the cell packed in 18 bits (3 bits per face: the low corner and the last
- * occupied voxel, cell-local), so that a cell moves as 12 bytes. */
+ * the same code the OpenMP builders and the tests run; the cells' encoding
+ * is kd_cell.cuh. */
 #ifndef ESSBENCH_CUDA_KD_CUH
 #define ESSBENCH_CUDA_KD_CUH
 
 #include "backend.cuh"
-#include "essbench/kd_rule.h"
-#include "essbench/morton.h"
+#include "kd_cell.cuh"
 
 #define KD_FULL 0xffffffffu
-
-#define KD_HD __host__ __device__ __forceinline__
-#ifdef __CUDA_ARCH__
-#define KD_LDG(p) __ldg(p)
-#else
-#define KD_LDG(p) (*(p))
-#endif
-
-KD_HD uint64_t kd_morton(int32_t x, int32_t y, int32_t z) { return ess_morton3((uint32_t)x, (uint32_t)y, (uint32_t)z); }
-
-/* The cell index along axis a of a key. */
-KD_HD int32_t kd_cell_axis(uint64_t key, int a) { return (int32_t)ess_morton_compact(key >> a); }
-
-KD_HD void kd_cell_of(uint64_t key, int32_t c[3])
-{
-    for (int a = 0; a < 3; a++) c[a] = (int32_t)ess_morton_compact(key >> a);
-}
-
-/* Packs the cell-local box [l, h] (inclusive, 0..7 per axis). */
-KD_HD uint32_t kd_pack_box(const int32_t l[3], const int32_t h[3])
-{
-    uint32_t p = 0;
-    for (int a = 0; a < 3; a++) p |= (uint32_t)l[a] << (3 * a) | (uint32_t)h[a] << (9 + 3 * a);
-    return p;
-}
-
-/* The voxel box [lo, hi) of the cell c with packed local box p. */
-KD_HD void kd_cell_box(const int32_t c[3], uint32_t p, ess_kd_box *b)
-{
-    for (int a = 0; a < 3; a++) {
-        b->lo[a] = (c[a] << ESS_KD_CELL_LOG) + (int32_t)((p >> (3 * a)) & 7u);
-        b->hi[a] = (c[a] << ESS_KD_CELL_LOG) + (int32_t)((p >> (9 + 3 * a)) & 7u) + 1;
-    }
-}
 
 #ifdef __CUDACC__
 /* Union into a box that other threads update too (global or shared). */

@@ -1,0 +1,140 @@
+/* The parallel k-d builder's work per node and per cell (kd_parallel.cu
+ * has the algorithm): host-and-device functions with no CUDA runtime, so
+ * that tests/test_kd_level.cc runs a level loop made of them on the host
+ * and compares its trees with a recursive reference. The kernels of
+ * kd_parallel.cu are loops over these. */
+#ifndef ESSBENCH_CUDA_KD_LEVEL_CUH
+#define ESSBENCH_CUDA_KD_LEVEL_CUH
+
+#include <stdint.h>
+
+#include "essbench/hierarchy.h"
+#include "essbench/kd_rule.h"
+#include "kd_cell.cuh"
+
+/* A level's sizes, in device memory: written by the level before (the
+ * root's by the host); fail is set by a level that found its arrays too
+ * small (which the bounds below rule out; checked, not assumed). */
+struct kp_head {
+    uint32_t count, cells, base, fail;   /* nodes, cells, output index of the first node */
+};
+
+/* A node of the level being built. */
+struct kp_node {
+    int32_t lo[3], hi[3];      /* tight box */
+    ess_kd_plan plan;          /* rasters, bins, middle cut */
+    uint32_t seg_begin, seg_count;
+    uint32_t parent;           /* output index; UINT32_MAX for the root */
+    int32_t depth;             /* root: 1 */
+    int32_t halts;             /* a leaf before any reduction (ess_kd_halts) */
+    int32_t pad;
+};
+
+/* Node j's slot block (see the header comment). */
+KD_HD ess_kd_box *kp_slots_of(ess_kd_box *slots, uint32_t j, int N)
+{
+    const uint32_t G = ESS_KD_MAX_SLOTS / (uint32_t)(N + 1);
+    return slots + (size_t)(j / G) * (3 * ESS_KD_MAX_SLOTS) + (size_t)(j % G) * (size_t)(N + 1);
+}
+
+/* Node j's decision; its slots are left empty for the next level. */
+KD_HD void kp_choose_node(const kp_node *nodes, uint32_t j, ess_kd_box *slots, int N, ess_kd_choice *dec)
+{
+    const kp_node *n = &nodes[j];
+    ess_kd_choice ch;
+    ch.split = 0;
+    ch.axis = -1;
+    ch.plane = 0;
+    ess_kd_box_clear(&ch.child[0]);
+    ess_kd_box_clear(&ch.child[1]);
+    if (!n->halts) {
+        ess_kd_box *s = kp_slots_of(slots, j, N);
+        ch = ess_kd_choose(&n->plan, n->lo, n->hi, s);
+        for (int a = 0; a < 3; a++)
+            for (int t = 0; t <= N; t++) ess_kd_box_clear(&s[a * ESS_KD_MAX_SLOTS + t]);
+    }
+    dec[j] = ch;
+}
+
+/* The side of cell i: 0 dropped (its node is a leaf), 1 left, 2^32 right. */
+KD_HD uint64_t kp_side(const uint64_t *keys, const uint32_t *node_of, const ess_kd_choice *dec, uint64_t i)
+{
+    const ess_kd_choice *d = &dec[node_of[i]];
+    if (!d->split) return 0u;
+    return kd_cell_axis(keys[i], d->axis) < (d->plane >> ESS_KD_CELL_LOG) ? 1ull : 1ull << 32;
+}
+
+struct kp_level {
+    uint32_t count, cells, base;   /* this level's header */
+    uint32_t out_cap, next_cap;    /* nodes the output and the next level's records hold */
+    int N, deep;
+    uint64_t mls3, root_vol;
+};
+
+/* The next level's header from this level's scans. */
+KD_HD kp_head kp_next_head(const kp_level &L, const uint32_t *child, const uint64_t *S)
+{
+    const uint64_t t = S[L.cells];
+    kp_head n;
+    n.count = child[L.count];
+    n.cells = (uint32_t)t + (uint32_t)(t >> 32);
+    n.base = L.base + L.count;
+    n.fail = 0;
+    return n;
+}
+
+/* Node j's output node and its children's records; 0, or 1 where the
+ * arrays are too small for them (nothing written then). */
+KD_HD int kp_emit_node(const kp_level &L, const kp_node *nodes, const ess_kd_choice *dec, const uint32_t *child,
+                       const uint64_t *S, ess_node *out, kp_node *next, uint32_t j)
+{
+    const kp_node &n = nodes[j];
+    const ess_kd_choice &d = dec[j];
+    ess_node o;
+    for (int a = 0; a < 3; a++) {
+        o.lo[a] = n.lo[a];
+        o.hi[a] = n.hi[a];
+    }
+    o.first_child = d.split ? L.base + L.count + child[j] : 0u;
+    o.parent = n.parent;
+    if ((uint64_t)L.base + j >= L.out_cap || (d.split && (uint64_t)child[j] + 2u > L.next_cap)) return 1;
+    out[L.base + j] = o;
+    if (!d.split) return 0;
+    const uint64_t Sb = S[n.seg_begin], Se = S[n.seg_begin + n.seg_count];
+    const uint32_t lb = (uint32_t)Sb, rb = (uint32_t)(Sb >> 32), le = (uint32_t)Se, re = (uint32_t)(Se >> 32);
+    for (int s = 0; s < 2; s++) {
+        kp_node m;
+        for (int a = 0; a < 3; a++) {
+            m.lo[a] = d.child[s].lo[a];
+            m.hi[a] = d.child[s].hi[a];
+        }
+        m.depth = n.depth + 1;
+        m.parent = L.base + j;
+        m.halts = ess_kd_halts(ess_kd_volume(m.lo, m.hi), m.depth, L.deep, L.root_vol);
+        m.plan = ess_kd_plan_of(m.lo, m.hi, L.N, L.mls3);
+        m.seg_begin = s ? le + rb : lb + rb;
+        m.seg_count = s ? re - rb : le - lb;
+        m.pad = 0;
+        next[child[j] + (uint32_t)s] = m;
+    }
+    return 0;
+}
+
+/* Cell i into its child's segment (stable), unless its node is a leaf. */
+KD_HD void kp_scatter_cell(uint32_t i, const uint64_t *keys, const uint32_t *boxes, const uint32_t *node_of,
+                           const kp_node *nodes, const ess_kd_choice *dec, const uint32_t *child, const uint64_t *S,
+                           uint64_t *nkeys, uint32_t *nboxes, uint32_t *nnode_of)
+{
+    const uint64_t side = kp_side(keys, node_of, dec, i);
+    if (!side) return;
+    const uint32_t j = node_of[i];
+    const uint64_t Si = S[i];
+    uint32_t dst;
+    if (side == 1u) dst = (uint32_t)(S[nodes[j].seg_begin] >> 32) + (uint32_t)Si;
+    else dst = (uint32_t)S[nodes[j].seg_begin + nodes[j].seg_count] + (uint32_t)(Si >> 32);
+    nkeys[dst] = keys[i];
+    nboxes[dst] = boxes[i];
+    nnode_of[dst] = child[j] + (side == 1u ? 0u : 1u);
+}
+
+#endif

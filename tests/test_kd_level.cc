@@ -1,0 +1,311 @@
+/* The parallel k-d builder's per-node and per-cell work
+ * (src/backend_cuda/kd_level.cuh) run on the host, where CI has no GPU: a
+ * level loop made of those functions, in the order kd_parallel.cu's kernels
+ * run them (reduce, choose, the two scans, emit, scatter), must give the
+ * tree that a plain recursion gives, node for node in breadth-first order.
+ * The recursion shares only the split rule (include/essbench/kd_rule.h,
+ * which test_kd checks on its own); what is under test is the level
+ * machinery: segments of cells kept in node order, the child and side
+ * scans, emit's segment arithmetic, the stable scatter and choose's
+ * clearing of the slots. Cells are random, scattered or in clusters, with
+ * random tight boxes; the halting modes are the benchmark's (shallow,
+ * deep, max leaf size 32^3) at 2, 4 and 8 bins. The GPU tests
+ * (test_cuda_kd) build the same trees on a device. */
+#include <algorithm>
+#include <cstdint>
+#include <cstdio>
+#include <cstring>
+#include <random>
+#include <vector>
+
+extern "C" {
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+
+#include <cmocka.h>
+}
+
+/* ---- stand-ins for what kd_level.cuh takes from CUDA ---------------------- */
+#define __host__
+#define __device__
+#define __forceinline__ inline
+
+#include "../src/backend_cuda/kd_level.cuh"
+
+struct cells {
+    std::vector<uint64_t> keys;
+    std::vector<uint32_t> boxes;
+};
+
+struct params {
+    int N, deep;
+    uint64_t mls3;
+};
+
+static void cell_box(const cells &C, size_t i, ess_kd_box *b)
+{
+    int32_t c[3];
+    kd_cell_of(C.keys[i], c);
+    kd_cell_box(c, C.boxes[i], b);
+}
+
+/* ---- the reference: one node at a time, depth first ----------------------- */
+
+struct ref_node {
+    int32_t lo[3], hi[3];
+    int kid[2] = {-1, -1};   /* indices in the vector; -1: a leaf */
+};
+
+static int ref_build(std::vector<ref_node> &out, const cells &C, const std::vector<size_t> &mine, const int32_t lo[3],
+                     const int32_t hi[3], int depth, const params &P, uint64_t root_vol)
+{
+    const int id = (int)out.size();
+    out.push_back(ref_node());
+    for (int a = 0; a < 3; a++) {
+        out[id].lo[a] = lo[a];
+        out[id].hi[a] = hi[a];
+    }
+    if (ess_kd_halts(ess_kd_volume(lo, hi), depth, P.deep, root_vol)) return id;
+    const ess_kd_plan plan = ess_kd_plan_of(lo, hi, P.N, P.mls3);
+    std::vector<ess_kd_box> slots(3 * ESS_KD_MAX_SLOTS);
+    for (auto &s : slots) ess_kd_box_clear(&s);
+    for (size_t i : mine) {
+        int32_t c[3];
+        kd_cell_of(C.keys[i], c);
+        ess_kd_box b;
+        kd_cell_box(c, C.boxes[i], &b);
+        for (int a = 0; a < 3; a++) ess_kd_box_union(&slots[a * ESS_KD_MAX_SLOTS + ess_kd_slot(&plan, a, c[a])], &b);
+    }
+    const ess_kd_choice ch = ess_kd_choose(&plan, lo, hi, slots.data());
+    if (!ch.split) return id;
+    std::vector<size_t> side[2];
+    for (size_t i : mine) side[kd_cell_axis(C.keys[i], ch.axis) < (ch.plane >> ESS_KD_CELL_LOG) ? 0 : 1].push_back(i);
+    for (int s = 0; s < 2; s++) {
+        const int k = ref_build(out, C, side[s], ch.child[s].lo, ch.child[s].hi, depth + 1, P, root_vol);
+        out[id].kid[s] = k;
+    }
+    return id;
+}
+
+/* ---- the level loop, as kd_parallel.cu runs it ------------------------------ */
+
+struct level_stats {
+    uint64_t split_nodes = 0, levels = 0;
+};
+
+static std::vector<ess_node> level_build(cells C, const params &P, level_stats *st)
+{
+    const uint32_t n = (uint32_t)C.keys.size();
+    std::vector<ess_node> out(2 * (size_t)n > 1 ? 2 * (size_t)n - 1 : 1);
+    kp_level L;
+    memset(&L, 0, sizeof L);
+    L.N = P.N;
+    L.deep = P.deep;
+    L.mls3 = P.mls3;
+    L.out_cap = (uint32_t)out.size();
+    kp_node root;
+    memset(&root, 0, sizeof root);
+    ess_kd_box u;
+    ess_kd_box_clear(&u);
+    for (uint32_t i = 0; i < n; i++) {
+        ess_kd_box b;
+        cell_box(C, i, &b);
+        ess_kd_box_union(&u, &b);
+    }
+    for (int a = 0; a < 3; a++) {
+        root.lo[a] = u.lo[a];
+        root.hi[a] = u.hi[a];
+    }
+    L.root_vol = ess_kd_volume(root.lo, root.hi);
+    root.plan = ess_kd_plan_of(root.lo, root.hi, P.N, P.mls3);
+    root.seg_count = n;
+    root.parent = UINT32_MAX;
+    root.depth = 1;
+    root.halts = ess_kd_halts(L.root_vol, 1, P.deep, L.root_vol);
+    std::vector<kp_node> nodes(1, root);
+    std::vector<uint32_t> node_of(n, 0u);
+    kp_head h = {1u, n, 0u, 0u};
+    while (h.count) {
+        L.count = h.count;
+        L.cells = h.cells;
+        L.base = h.base;
+        /* every node owns a cell; at most twice the nodes next */
+        L.next_cap = std::min(2 * h.count, h.cells);
+        /* reduce: the slot nodes' cells, by atomic union on the GPU */
+        const uint32_t G = ESS_KD_MAX_SLOTS / (uint32_t)(P.N + 1);
+        std::vector<ess_kd_box> slots((size_t)((h.count + G - 1) / G) * 3 * ESS_KD_MAX_SLOTS);
+        for (auto &s : slots) ess_kd_box_clear(&s);
+        for (uint32_t i = 0; i < h.cells; i++) {
+            const kp_node &m = nodes[node_of[i]];
+            if (m.halts) continue;
+            int32_t c[3];
+            kd_cell_of(C.keys[i], c);
+            ess_kd_box b;
+            kd_cell_box(c, C.boxes[i], &b);
+            for (int a = 0; a < 3; a++)
+                ess_kd_box_union(kp_slots_of(slots.data(), node_of[i], P.N) + a * ESS_KD_MAX_SLOTS +
+                                     ess_kd_slot(&m.plan, a, c[a]),
+                                 &b);
+        }
+        std::vector<ess_kd_choice> dec(h.count);
+        for (uint32_t j = 0; j < h.count; j++) {
+            kp_choose_node(nodes.data(), j, slots.data(), P.N, dec.data());
+            st->split_nodes += dec[j].split ? 1u : 0u;
+        }
+        st->levels++;
+        /* choose leaves the slots empty for the next level */
+        for (const auto &s : slots) assert_true(ess_kd_box_empty(&s));
+        std::vector<uint32_t> child(h.count + 1, 0u);
+        for (uint32_t j = 0; j < h.count; j++) child[j + 1] = child[j] + (dec[j].split ? 2u : 0u);
+        std::vector<uint64_t> S(h.cells + 1, 0u);
+        for (uint32_t i = 0; i < h.cells; i++)
+            S[i + 1] = S[i] + kp_side(C.keys.data(), node_of.data(), dec.data(), i);
+        std::vector<kp_node> next(L.next_cap);
+        for (uint32_t j = 0; j < h.count; j++)
+            assert_int_equal(kp_emit_node(L, nodes.data(), dec.data(), child.data(), S.data(), out.data(), next.data(), j),
+                             0);
+        const kp_head nh = kp_next_head(L, child.data(), S.data());
+        cells D;
+        D.keys.assign(nh.cells, 0u);
+        D.boxes.assign(nh.cells, 0u);
+        std::vector<uint32_t> nnode_of(nh.cells, UINT32_MAX);
+        for (uint32_t i = 0; i < h.cells; i++)
+            kp_scatter_cell(i, C.keys.data(), C.boxes.data(), node_of.data(), nodes.data(), dec.data(), child.data(),
+                            S.data(), D.keys.data(), D.boxes.data(), nnode_of.data());
+        /* every kept cell landed once, inside its node's segment */
+        for (uint32_t i = 0; i < nh.cells; i++) {
+            assert_true(nnode_of[i] < nh.count);
+            const kp_node &m = next[nnode_of[i]];
+            assert_true(i >= m.seg_begin && i < m.seg_begin + m.seg_count);
+        }
+        next.resize(nh.count);
+        nodes.swap(next);
+        node_of.swap(nnode_of);
+        C = D;
+        h = nh;
+    }
+    out.resize(h.base);
+    return out;
+}
+
+/* ---- comparison -------------------------------------------------------------------- */
+
+static void same_tree(const std::vector<ess_node> &got, const std::vector<ref_node> &want, uint32_t g, int w,
+                      uint32_t parent, uint32_t *visited)
+{
+    assert_true(g < got.size());
+    const ess_node &a = got[g];
+    const ref_node &b = want[(size_t)w];
+    (*visited)++;
+    for (int k = 0; k < 3; k++) {
+        assert_int_equal(a.lo[k], b.lo[k]);
+        assert_int_equal(a.hi[k], b.hi[k]);
+    }
+    assert_int_equal(a.parent, parent);
+    if (b.kid[0] < 0) {
+        assert_int_equal(a.first_child, 0u);
+        return;
+    }
+    assert_true(a.first_child > g);
+    for (int s = 0; s < 2; s++) same_tree(got, want, a.first_child + (uint32_t)s, b.kid[s], g, visited);
+}
+
+/* Random non-empty cells in a grid of nc^3: scattered (probability p) or
+ * in a few balls, each with a random tight box; sorted by key. */
+static cells random_cells(std::mt19937_64 &rng, int nc, bool clustered)
+{
+    std::uniform_real_distribution<double> U(0.0, 1.0);
+    std::uniform_int_distribution<int> V(0, 7);
+    const double p = 0.02 + 0.3 * U(rng);
+    double ball[4][4];
+    for (auto &b : ball) {
+        for (int a = 0; a < 3; a++) b[a] = U(rng) * nc;
+        b[3] = (0.05 + 0.25 * U(rng)) * nc;
+    }
+    std::vector<std::pair<uint64_t, uint32_t>> v;
+    for (int z = 0; z < nc; z++)
+        for (int y = 0; y < nc; y++)
+            for (int x = 0; x < nc; x++) {
+                bool on = false;
+                if (clustered) {
+                    for (auto &b : ball) {
+                        const double dx = x - b[0], dy = y - b[1], dz = z - b[2];
+                        on = on || dx * dx + dy * dy + dz * dz <= b[3] * b[3];
+                    }
+                    on = on && U(rng) < 0.9;
+                } else {
+                    on = U(rng) < p;
+                }
+                if (!on) continue;
+                int32_t l[3], h[3];
+                for (int a = 0; a < 3; a++) {
+                    int q = V(rng), r = V(rng);
+                    l[a] = std::min(q, r);
+                    h[a] = std::max(q, r);
+                }
+                v.push_back({kd_morton(x, y, z), kd_pack_box(l, h)});
+            }
+    std::sort(v.begin(), v.end());
+    cells C;
+    for (auto &e : v) {
+        C.keys.push_back(e.first);
+        C.boxes.push_back(e.second);
+    }
+    return C;
+}
+
+static void check_case(const cells &C, const params &P, level_stats *st)
+{
+    if (C.keys.empty()) return;
+    std::vector<size_t> all(C.keys.size());
+    for (size_t i = 0; i < all.size(); i++) all[i] = i;
+    ess_kd_box u;
+    ess_kd_box_clear(&u);
+    for (size_t i = 0; i < all.size(); i++) {
+        ess_kd_box b;
+        cell_box(C, i, &b);
+        ess_kd_box_union(&u, &b);
+    }
+    std::vector<ref_node> want;
+    ref_build(want, C, all, u.lo, u.hi, 1, P, ess_kd_volume(u.lo, u.hi));
+    const std::vector<ess_node> got = level_build(C, P, st);
+    assert_int_equal(got.size(), want.size());
+    uint32_t visited = 0;
+    same_tree(got, want, 0, 0, UINT32_MAX, &visited);
+    assert_int_equal(visited, got.size());
+}
+
+static void test_level_loop_matches_recursion(void **state)
+{
+    (void)state;
+    std::mt19937_64 rng(20261215);
+    const params modes[] = {
+        {4, 0, 0},                    /* kd-shallow */
+        {4, 1, 0},                    /* deep */
+        {4, 1, 32ull * 32 * 32},      /* kd-mls32 */
+        {2, 1, 32ull * 32 * 32},
+        {8, 1, 32ull * 32 * 32},
+    };
+    level_stats st;
+    int cases = 0;
+    for (int rep = 0; rep < 12; rep++)
+        for (const params &P : modes) {
+            std::uniform_int_distribution<int> NC(1, 28);
+            const cells C = random_cells(rng, NC(rng), rep % 2 == 1);
+            check_case(C, P, &st);
+            cases++;
+        }
+    /* the trees were deep enough to mean something */
+    assert_true(st.split_nodes > 1000);
+    printf("# %d cases, %llu levels, %llu splits\n", cases, (unsigned long long)st.levels,
+           (unsigned long long)st.split_nodes);
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_level_loop_matches_recursion),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}

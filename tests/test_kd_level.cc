@@ -6,14 +6,11 @@
  * The recursion shares only the split rule (include/essbench/kd_rule.h,
  * which test_kd checks on its own); what is under test is the level
  * machinery: segments of cells kept in node order, the child and side
- * scans, emit's segment arithmetic, the stable scatter, and the small
- * nodes whose slots their choose thread fills from registers instead of
- * the reduce's atomics (bins <= 4, at most KP_SMALL cells), against the
- * slot path (bins 8, and every node above KP_SMALL cells). Cells are
- * random, scattered or in clusters, with random tight boxes; the halting
- * modes are the benchmark's (shallow, deep, max leaf size 32^3). The
- * chunks of the chunked kernels must tile every level in order. The GPU
- * tests (test_cuda_kd) build the same trees on a device. */
+ * scans, emit's segment arithmetic, the stable scatter and choose's
+ * clearing of the slots. Cells are random, scattered or in clusters, with
+ * random tight boxes; the halting modes are the benchmark's (shallow,
+ * deep, max leaf size 32^3) at 2, 4 and 8 bins. The GPU tests
+ * (test_cuda_kd) build the same trees on a device. */
 #include <algorithm>
 #include <cstdint>
 #include <cstdio>
@@ -94,7 +91,7 @@ static int ref_build(std::vector<ref_node> &out, const cells &C, const std::vect
 /* ---- the level loop, as kd_parallel.cu runs it ------------------------------ */
 
 struct level_stats {
-    uint64_t small_nodes = 0, slot_nodes = 0;   /* nodes chosen by each path */
+    uint64_t split_nodes = 0, levels = 0;
 };
 
 static std::vector<ess_node> level_build(cells C, const params &P, level_stats *st)
@@ -141,7 +138,7 @@ static std::vector<ess_node> level_build(cells C, const params &P, level_stats *
         for (auto &s : slots) ess_kd_box_clear(&s);
         for (uint32_t i = 0; i < h.cells; i++) {
             const kp_node &m = nodes[node_of[i]];
-            if (m.halts || kp_small(m, P.N)) continue;
+            if (m.halts) continue;
             int32_t c[3];
             kd_cell_of(C.keys[i], c);
             ess_kd_box b;
@@ -153,9 +150,10 @@ static std::vector<ess_node> level_build(cells C, const params &P, level_stats *
         }
         std::vector<ess_kd_choice> dec(h.count);
         for (uint32_t j = 0; j < h.count; j++) {
-            if (!nodes[j].halts) (kp_small(nodes[j], P.N) ? st->small_nodes : st->slot_nodes)++;
-            kp_choose_node(nodes.data(), j, C.keys.data(), C.boxes.data(), slots.data(), P.N, dec.data());
+            kp_choose_node(nodes.data(), j, slots.data(), P.N, dec.data());
+            st->split_nodes += dec[j].split ? 1u : 0u;
         }
+        st->levels++;
         /* choose leaves the slots empty for the next level */
         for (const auto &s : slots) assert_true(ess_kd_box_empty(&s));
         std::vector<uint32_t> child(h.count + 1, 0u);
@@ -286,8 +284,8 @@ static void test_level_loop_matches_recursion(void **state)
         {4, 0, 0},                    /* kd-shallow */
         {4, 1, 0},                    /* deep */
         {4, 1, 32ull * 32 * 32},      /* kd-mls32 */
-        {2, 1, 32ull * 32 * 32},      /* small path, fewest bins */
-        {8, 1, 32ull * 32 * 32},      /* slot path only (bins > 4) */
+        {2, 1, 32ull * 32 * 32},
+        {8, 1, 32ull * 32 * 32},
     };
     level_stats st;
     int cases = 0;
@@ -298,37 +296,16 @@ static void test_level_loop_matches_recursion(void **state)
             check_case(C, P, &st);
             cases++;
         }
-    /* both ways of filling slots were exercised */
-    assert_true(st.small_nodes > 100);
-    assert_true(st.slot_nodes > 100);
-    printf("# %d cases, %llu nodes chosen from registers, %llu from slots\n", cases,
-           (unsigned long long)st.small_nodes, (unsigned long long)st.slot_nodes);
-}
-
-static void test_chunks_tile_the_items(void **state)
-{
-    (void)state;
-    std::mt19937_64 rng(7);
-    for (int rep = 0; rep < 2000; rep++) {
-        const uint32_t items = rep < 20 ? (uint32_t)rep : (uint32_t)(rng() % 100000u);
-        const uint32_t parts = 1u + (uint32_t)(rng() % 1100u);
-        uint32_t next = 0;
-        for (uint32_t b = 0; b < parts; b++) {
-            uint32_t lo, hi;
-            kp_chunk(items, b, parts, &lo, &hi);
-            assert_true(lo <= hi);
-            if (lo < hi) assert_int_equal(lo, next);
-            if (lo < hi) next = hi;
-        }
-        assert_int_equal(next, items);
-    }
+    /* the trees were deep enough to mean something */
+    assert_true(st.split_nodes > 1000);
+    printf("# %d cases, %llu levels, %llu splits\n", cases, (unsigned long long)st.levels,
+           (unsigned long long)st.split_nodes);
 }
 
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_level_loop_matches_recursion),
-        cmocka_unit_test(test_chunks_tile_the_items),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -43,11 +43,30 @@ struct params {
     uint64_t mls3;
 };
 
-static void cell_box(const cells &C, size_t i, ess_kd_box *b)
+/* The union of all cells' boxes: the root's box. */
+static ess_kd_box cells_union(const cells &C)
+{
+    ess_kd_box u;
+    ess_kd_box_clear(&u);
+    for (size_t i = 0; i < C.keys.size(); i++) {
+        int32_t c[3];
+        kd_cell_of(C.keys[i], c);
+        ess_kd_box b;
+        kd_cell_box(c, C.boxes[i], &b);
+        ess_kd_box_union(&u, &b);
+    }
+    return u;
+}
+
+/* Cell i's box into its slot of each axis, s[a * ESS_KD_MAX_SLOTS + slot]
+ * (the layout ess_kd_choose reads, and kp_slots_of's per node). */
+static void add_to_slots(ess_kd_box *s, const ess_kd_plan &plan, const cells &C, size_t i)
 {
     int32_t c[3];
     kd_cell_of(C.keys[i], c);
-    kd_cell_box(c, C.boxes[i], b);
+    ess_kd_box b;
+    kd_cell_box(c, C.boxes[i], &b);
+    for (int a = 0; a < 3; a++) ess_kd_box_union(&s[a * ESS_KD_MAX_SLOTS + ess_kd_slot(&plan, a, c[a])], &b);
 }
 
 /* ---- the reference: one node at a time, depth first ----------------------- */
@@ -70,13 +89,7 @@ static int ref_build(std::vector<ref_node> &out, const cells &C, const std::vect
     const ess_kd_plan plan = ess_kd_plan_of(lo, hi, P.N, P.mls3);
     std::vector<ess_kd_box> slots(3 * ESS_KD_MAX_SLOTS);
     for (auto &s : slots) ess_kd_box_clear(&s);
-    for (size_t i : mine) {
-        int32_t c[3];
-        kd_cell_of(C.keys[i], c);
-        ess_kd_box b;
-        kd_cell_box(c, C.boxes[i], &b);
-        for (int a = 0; a < 3; a++) ess_kd_box_union(&slots[a * ESS_KD_MAX_SLOTS + ess_kd_slot(&plan, a, c[a])], &b);
-    }
+    for (size_t i : mine) add_to_slots(slots.data(), plan, C, i);
     const ess_kd_choice ch = ess_kd_choose(&plan, lo, hi, slots.data());
     if (!ch.split) return id;
     std::vector<size_t> side[2];
@@ -106,13 +119,7 @@ static std::vector<ess_node> level_build(cells C, const params &P, level_stats *
     L.out_cap = (uint32_t)out.size();
     kp_node root;
     memset(&root, 0, sizeof root);
-    ess_kd_box u;
-    ess_kd_box_clear(&u);
-    for (uint32_t i = 0; i < n; i++) {
-        ess_kd_box b;
-        cell_box(C, i, &b);
-        ess_kd_box_union(&u, &b);
-    }
+    const ess_kd_box u = cells_union(C);
     for (int a = 0; a < 3; a++) {
         root.lo[a] = u.lo[a];
         root.hi[a] = u.hi[a];
@@ -138,15 +145,7 @@ static std::vector<ess_node> level_build(cells C, const params &P, level_stats *
         for (auto &s : slots) ess_kd_box_clear(&s);
         for (uint32_t i = 0; i < h.cells; i++) {
             const kp_node &m = nodes[node_of[i]];
-            if (m.halts) continue;
-            int32_t c[3];
-            kd_cell_of(C.keys[i], c);
-            ess_kd_box b;
-            kd_cell_box(c, C.boxes[i], &b);
-            for (int a = 0; a < 3; a++)
-                ess_kd_box_union(kp_slots_of(slots.data(), node_of[i], P.N) + a * ESS_KD_MAX_SLOTS +
-                                     ess_kd_slot(&m.plan, a, c[a]),
-                                 &b);
+            if (!m.halts) add_to_slots(kp_slots_of(slots.data(), node_of[i], P.N), m.plan, C, i);
         }
         std::vector<ess_kd_choice> dec(h.count);
         for (uint32_t j = 0; j < h.count; j++) {
@@ -260,13 +259,7 @@ static void check_case(const cells &C, const params &P, level_stats *st)
     if (C.keys.empty()) return;
     std::vector<size_t> all(C.keys.size());
     for (size_t i = 0; i < all.size(); i++) all[i] = i;
-    ess_kd_box u;
-    ess_kd_box_clear(&u);
-    for (size_t i = 0; i < all.size(); i++) {
-        ess_kd_box b;
-        cell_box(C, i, &b);
-        ess_kd_box_union(&u, &b);
-    }
+    const ess_kd_box u = cells_union(C);
     std::vector<ref_node> want;
     ref_build(want, C, all, u.lo, u.hi, 1, P, ess_kd_volume(u.lo, u.hi));
     const std::vector<ess_node> got = level_build(C, P, st);

@@ -6,11 +6,14 @@
  * The recursion shares only the split rule (include/essbench/kd_rule.h,
  * which test_kd checks on its own); what is under test is the level
  * machinery: segments of cells kept in node order, the child and side
- * scans, emit's segment arithmetic, the stable scatter and choose's
- * clearing of the slots. Cells are random, scattered or in clusters, with
- * random tight boxes; the halting modes are the benchmark's (shallow,
- * deep, max leaf size 32^3) at 2, 4 and 8 bins. The GPU tests
- * (test_cuda_kd) build the same trees on a device. */
+ * scans, emit's segment arithmetic, the stable scatter, and the small
+ * nodes whose slots their choose thread fills from registers instead of
+ * the reduce's atomics (bins <= 4, at most KP_SMALL cells), against the
+ * slot path (bins 8, and every node above KP_SMALL cells). Cells are
+ * random, scattered or in clusters, with random tight boxes; the halting
+ * modes are the benchmark's (shallow, deep, max leaf size 32^3). The
+ * chunks of the chunked kernels must tile every level in order. The GPU
+ * tests (test_cuda_kd) build the same trees on a device. */
 #include <algorithm>
 #include <cstdint>
 #include <cstdio>
@@ -43,30 +46,11 @@ struct params {
     uint64_t mls3;
 };
 
-/* The union of all cells' boxes: the root's box. */
-static ess_kd_box cells_union(const cells &C)
-{
-    ess_kd_box u;
-    ess_kd_box_clear(&u);
-    for (size_t i = 0; i < C.keys.size(); i++) {
-        int32_t c[3];
-        kd_cell_of(C.keys[i], c);
-        ess_kd_box b;
-        kd_cell_box(c, C.boxes[i], &b);
-        ess_kd_box_union(&u, &b);
-    }
-    return u;
-}
-
-/* Cell i's box into its slot of each axis, s[a * ESS_KD_MAX_SLOTS + slot]
- * (the layout ess_kd_choose reads, and kp_slots_of's per node). */
-static void add_to_slots(ess_kd_box *s, const ess_kd_plan &plan, const cells &C, size_t i)
+static void cell_box(const cells &C, size_t i, ess_kd_box *b)
 {
     int32_t c[3];
     kd_cell_of(C.keys[i], c);
-    ess_kd_box b;
-    kd_cell_box(c, C.boxes[i], &b);
-    for (int a = 0; a < 3; a++) ess_kd_box_union(&s[a * ESS_KD_MAX_SLOTS + ess_kd_slot(&plan, a, c[a])], &b);
+    kd_cell_box(c, C.boxes[i], b);
 }
 
 /* ---- the reference: one node at a time, depth first ----------------------- */
@@ -89,7 +73,13 @@ static int ref_build(std::vector<ref_node> &out, const cells &C, const std::vect
     const ess_kd_plan plan = ess_kd_plan_of(lo, hi, P.N, P.mls3);
     std::vector<ess_kd_box> slots(3 * ESS_KD_MAX_SLOTS);
     for (auto &s : slots) ess_kd_box_clear(&s);
-    for (size_t i : mine) add_to_slots(slots.data(), plan, C, i);
+    for (size_t i : mine) {
+        int32_t c[3];
+        kd_cell_of(C.keys[i], c);
+        ess_kd_box b;
+        kd_cell_box(c, C.boxes[i], &b);
+        for (int a = 0; a < 3; a++) ess_kd_box_union(&slots[a * ESS_KD_MAX_SLOTS + ess_kd_slot(&plan, a, c[a])], &b);
+    }
     const ess_kd_choice ch = ess_kd_choose(&plan, lo, hi, slots.data());
     if (!ch.split) return id;
     std::vector<size_t> side[2];
@@ -104,7 +94,7 @@ static int ref_build(std::vector<ref_node> &out, const cells &C, const std::vect
 /* ---- the level loop, as kd_parallel.cu runs it ------------------------------ */
 
 struct level_stats {
-    uint64_t split_nodes = 0, levels = 0;
+    uint64_t small_nodes = 0, slot_nodes = 0;   /* nodes chosen by each path */
 };
 
 static std::vector<ess_node> level_build(cells C, const params &P, level_stats *st)
@@ -119,7 +109,13 @@ static std::vector<ess_node> level_build(cells C, const params &P, level_stats *
     L.out_cap = (uint32_t)out.size();
     kp_node root;
     memset(&root, 0, sizeof root);
-    const ess_kd_box u = cells_union(C);
+    ess_kd_box u;
+    ess_kd_box_clear(&u);
+    for (uint32_t i = 0; i < n; i++) {
+        ess_kd_box b;
+        cell_box(C, i, &b);
+        ess_kd_box_union(&u, &b);
+    }
     for (int a = 0; a < 3; a++) {
         root.lo[a] = u.lo[a];
         root.hi[a] = u.hi[a];
@@ -145,14 +141,21 @@ static std::vector<ess_node> level_build(cells C, const params &P, level_stats *
         for (auto &s : slots) ess_kd_box_clear(&s);
         for (uint32_t i = 0; i < h.cells; i++) {
             const kp_node &m = nodes[node_of[i]];
-            if (!m.halts) add_to_slots(kp_slots_of(slots.data(), node_of[i], P.N), m.plan, C, i);
+            if (m.halts || kp_small(m, P.N)) continue;
+            int32_t c[3];
+            kd_cell_of(C.keys[i], c);
+            ess_kd_box b;
+            kd_cell_box(c, C.boxes[i], &b);
+            for (int a = 0; a < 3; a++)
+                ess_kd_box_union(kp_slots_of(slots.data(), node_of[i], P.N) + a * ESS_KD_MAX_SLOTS +
+                                     ess_kd_slot(&m.plan, a, c[a]),
+                                 &b);
         }
         std::vector<ess_kd_choice> dec(h.count);
         for (uint32_t j = 0; j < h.count; j++) {
-            kp_choose_node(nodes.data(), j, slots.data(), P.N, dec.data());
-            st->split_nodes += dec[j].split ? 1u : 0u;
+            if (!nodes[j].halts) (kp_small(nodes[j], P.N) ? st->small_nodes : st->slot_nodes)++;
+            kp_choose_node(nodes.data(), j, C.keys.data(), C.boxes.data(), slots.data(), P.N, dec.data());
         }
-        st->levels++;
         /* choose leaves the slots empty for the next level */
         for (const auto &s : slots) assert_true(ess_kd_box_empty(&s));
         std::vector<uint32_t> child(h.count + 1, 0u);
@@ -259,7 +262,13 @@ static void check_case(const cells &C, const params &P, level_stats *st)
     if (C.keys.empty()) return;
     std::vector<size_t> all(C.keys.size());
     for (size_t i = 0; i < all.size(); i++) all[i] = i;
-    const ess_kd_box u = cells_union(C);
+    ess_kd_box u;
+    ess_kd_box_clear(&u);
+    for (size_t i = 0; i < all.size(); i++) {
+        ess_kd_box b;
+        cell_box(C, i, &b);
+        ess_kd_box_union(&u, &b);
+    }
     std::vector<ref_node> want;
     ref_build(want, C, all, u.lo, u.hi, 1, P, ess_kd_volume(u.lo, u.hi));
     const std::vector<ess_node> got = level_build(C, P, st);
@@ -277,8 +286,8 @@ static void test_level_loop_matches_recursion(void **state)
         {4, 0, 0},                    /* kd-shallow */
         {4, 1, 0},                    /* deep */
         {4, 1, 32ull * 32 * 32},      /* kd-mls32 */
-        {2, 1, 32ull * 32 * 32},
-        {8, 1, 32ull * 32 * 32},
+        {2, 1, 32ull * 32 * 32},      /* small path, fewest bins */
+        {8, 1, 32ull * 32 * 32},      /* slot path only (bins > 4) */
     };
     level_stats st;
     int cases = 0;
@@ -289,16 +298,37 @@ static void test_level_loop_matches_recursion(void **state)
             check_case(C, P, &st);
             cases++;
         }
-    /* the trees were deep enough to mean something */
-    assert_true(st.split_nodes > 1000);
-    printf("# %d cases, %llu levels, %llu splits\n", cases, (unsigned long long)st.levels,
-           (unsigned long long)st.split_nodes);
+    /* both ways of filling slots were exercised */
+    assert_true(st.small_nodes > 100);
+    assert_true(st.slot_nodes > 100);
+    printf("# %d cases, %llu nodes chosen from registers, %llu from slots\n", cases,
+           (unsigned long long)st.small_nodes, (unsigned long long)st.slot_nodes);
+}
+
+static void test_chunks_tile_the_items(void **state)
+{
+    (void)state;
+    std::mt19937_64 rng(7);
+    for (int rep = 0; rep < 2000; rep++) {
+        const uint32_t items = rep < 20 ? (uint32_t)rep : (uint32_t)(rng() % 100000u);
+        const uint32_t parts = 1u + (uint32_t)(rng() % 1100u);
+        uint32_t next = 0;
+        for (uint32_t b = 0; b < parts; b++) {
+            uint32_t lo, hi;
+            kp_chunk(items, b, parts, &lo, &hi);
+            assert_true(lo <= hi);
+            if (lo < hi) assert_int_equal(lo, next);
+            if (lo < hi) next = hi;
+        }
+        assert_int_equal(next, items);
+    }
 }
 
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_level_loop_matches_recursion),
+        cmocka_unit_test(test_chunks_tile_the_items),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

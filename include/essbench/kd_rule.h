@@ -188,11 +188,11 @@ typedef struct ess_kd_choice {
     ess_kd_box child[2];    /* tight boxes of the two sides */
 } ess_kd_choice;
 
-/* The decision from a node's slot boxes slots[a * ESS_KD_MAX_SLOTS + s]
- * (s = 0..N on every axis; a slot holding no cell is empty). Halting is the
+/* The decision from a node's slot boxes slots[a * stride + s] (s = 0..N on
+ * every axis, stride > N; a slot holding no cell is empty). Halting is the
  * caller's (ess_kd_halts), before the reduction. */
-ESS_HD ess_kd_choice ess_kd_choose(const ess_kd_plan *p, const int32_t lo[3], const int32_t hi[3],
-                                   const ess_kd_box *slots)
+ESS_HD ess_kd_choice ess_kd_choose_in(const ess_kd_plan *p, const int32_t lo[3], const int32_t hi[3],
+                                      const ess_kd_box *slots, int stride)
 {
     ess_kd_choice ch;
     ch.split = 0;
@@ -203,7 +203,7 @@ ESS_HD ess_kd_choice ess_kd_choose(const ess_kd_plan *p, const int32_t lo[3], co
     int found = 0;
     const int N = p->bins;
     for (int a = 0; a < 3; a++) {
-        const ess_kd_box *s = slots + a * ESS_KD_MAX_SLOTS;
+        const ess_kd_box *s = slots + a * stride;
         const int nslots = N + (a == p->cut_axis);
         /* the bin holding the middle cut (its cell's bin) splits in two */
         const int q = a == p->cut_axis ? ess_kd_bin(p->r[a], p->cut_cell, N) : N;
@@ -243,7 +243,7 @@ ESS_HD ess_kd_choice ess_kd_choose(const ess_kd_plan *p, const int32_t lo[3], co
     if (p->cut_axis < 0) return ch;
     /* the middle cut: slots up to the split bin's lower half are left */
     const int a = p->cut_axis;
-    const ess_kd_box *s = slots + a * ESS_KD_MAX_SLOTS;
+    const ess_kd_box *s = slots + a * stride;
     const int q = ess_kd_bin(p->r[a], p->cut_cell, N);
     ess_kd_box L, R;
     ess_kd_box_clear(&L);
@@ -259,6 +259,13 @@ ESS_HD ess_kd_choice ess_kd_choose(const ess_kd_plan *p, const int32_t lo[3], co
     ch.child[0] = L;
     ch.child[1] = R;
     return ch;
+}
+
+/* The same with the builders' layout, ESS_KD_MAX_SLOTS slots an axis. */
+ESS_HD ess_kd_choice ess_kd_choose(const ess_kd_plan *p, const int32_t lo[3], const int32_t hi[3],
+                                   const ess_kd_box *slots)
+{
+    return ess_kd_choose_in(p, lo, hi, slots, ESS_KD_MAX_SLOTS);
 }
 
 #endif

@@ -12,6 +12,14 @@
 #include "essbench/kd_rule.h"
 #include "kd_cell.cuh"
 
+#define KP_SMALL 64                  /* cells: a node of at most this many is reduced in choose */
+#define KP_SMALL_SLOTS 5             /* slots an axis the small path keeps in registers (bins <= 4) */
+#ifdef __CUDA_ARCH__
+#define KP_UNROLL _Pragma("unroll") /* host code (KD_HD) compiles too, where gcc has no such pragma */
+#else
+#define KP_UNROLL
+#endif
+
 /* A level's sizes, in device memory: written by the level before (the
  * root's by the host); fail is set by a level that found its arrays too
  * small (which the bounds below rule out; checked, not assumed). */
@@ -37,8 +45,44 @@ KD_HD ess_kd_box *kp_slots_of(ess_kd_box *slots, uint32_t j, int N)
     return slots + (size_t)(j / G) * (3 * ESS_KD_MAX_SLOTS) + (size_t)(j % G) * (size_t)(N + 1);
 }
 
-/* Node j's decision; its slots are left empty for the next level. */
-KD_HD void kp_choose_node(const kp_node *nodes, uint32_t j, ess_kd_box *slots, int N, ess_kd_choice *dec)
+/* A node whose slots its choose thread fills itself, from its few cells
+ * held in registers: no atomics, no slot memory to read and clear. The
+ * reduce leaves its cells alone. */
+KD_HD int kp_small(const kp_node &n, int N) { return N < KP_SMALL_SLOTS && n.seg_count <= KP_SMALL; }
+
+/* A small node's slots (kp_small), s[a * KP_SMALL_SLOTS + t]: the unions
+ * of its cells' boxes by slot, accumulated with every index fixed at
+ * compile time, so in registers. */
+KD_HD void kp_small_slots(const kp_node *n, const uint64_t *keys, const uint32_t *boxes, ess_kd_box *s)
+{
+    ess_kd_box acc[3][KP_SMALL_SLOTS];
+KP_UNROLL
+    for (int a = 0; a < 3; a++)
+KP_UNROLL
+        for (int t = 0; t < KP_SMALL_SLOTS; t++) ess_kd_box_clear(&acc[a][t]);
+    for (uint32_t i = n->seg_begin, e = n->seg_begin + n->seg_count; i < e; i++) {
+        int32_t c[3];
+        kd_cell_of(keys[i], c);
+        ess_kd_box b;
+        kd_cell_box(c, boxes[i], &b);
+KP_UNROLL
+        for (int a = 0; a < 3; a++) {
+            const int sl = ess_kd_slot(&n->plan, a, c[a]);
+KP_UNROLL
+            for (int t = 0; t < KP_SMALL_SLOTS; t++)
+                if (t == sl) ess_kd_box_union(&acc[a][t], &b);
+        }
+    }
+KP_UNROLL
+    for (int a = 0; a < 3; a++)
+KP_UNROLL
+        for (int t = 0; t < KP_SMALL_SLOTS; t++) s[a * KP_SMALL_SLOTS + t] = acc[a][t];
+}
+
+/* Node j's decision (returned: whether it splits); its slots are left
+ * empty for the next level. */
+KD_HD int kp_choose_node(const kp_node *nodes, uint32_t j, const uint64_t *keys, const uint32_t *boxes,
+                         ess_kd_box *slots, int N, ess_kd_choice *dec)
 {
     const kp_node *n = &nodes[j];
     ess_kd_choice ch;
@@ -47,13 +91,18 @@ KD_HD void kp_choose_node(const kp_node *nodes, uint32_t j, ess_kd_box *slots, i
     ch.plane = 0;
     ess_kd_box_clear(&ch.child[0]);
     ess_kd_box_clear(&ch.child[1]);
-    if (!n->halts) {
+    if (!n->halts && kp_small(*n, N)) {
+        ess_kd_box s[3 * KP_SMALL_SLOTS];
+        kp_small_slots(n, keys, boxes, s);
+        ch = ess_kd_choose_in(&n->plan, n->lo, n->hi, s, KP_SMALL_SLOTS);
+    } else if (!n->halts) {
         ess_kd_box *s = kp_slots_of(slots, j, N);
         ch = ess_kd_choose(&n->plan, n->lo, n->hi, s);
         for (int a = 0; a < 3; a++)
             for (int t = 0; t <= N; t++) ess_kd_box_clear(&s[a * ESS_KD_MAX_SLOTS + t]);
     }
     dec[j] = ch;
+    return ch.split;
 }
 
 /* The side of cell i: 0 dropped (its node is a leaf), 1 left, 2^32 right. */
@@ -62,6 +111,14 @@ KD_HD uint64_t kp_side(const uint64_t *keys, const uint32_t *node_of, const ess_
     const ess_kd_choice *d = &dec[node_of[i]];
     if (!d->split) return 0u;
     return kd_cell_axis(keys[i], d->axis) < (d->plane >> ESS_KD_CELL_LOG) ? 1ull : 1ull << 32;
+}
+
+/* The chunked kernels' share of a level: block b of parts owns items [lo, hi). */
+KD_HD void kp_chunk(uint32_t items, uint32_t b, uint32_t parts, uint32_t *lo, uint32_t *hi)
+{
+    const uint64_t per = ((uint64_t)items + parts - 1) / parts, l = per * b, e = l + per;
+    *lo = (uint32_t)(l < items ? l : items);
+    *hi = (uint32_t)(e < items ? e : items);
 }
 
 struct kp_level {

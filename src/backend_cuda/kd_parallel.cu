@@ -8,28 +8,36 @@
  * node_of array names each cell's node. Per level, with count nodes and
  * cells cells (nothing on the host depends on a node):
  *
- *   reduce   a warp per 256 consecutive cells: each lane folds its cells
- *            into one running box per axis while (node, slot) stays the
- *            same (consecutive cells of a segment are Morton neighbours, so
- *            it mostly does), and flushes it with atomic min/max into the
- *            node's slots in global memory; a warp whose lanes all end on
- *            the same (node, slot) first unites their boxes with shuffles
- *            and flushes once. No shared memory: the cost does not grow
- *            with --bins, and a level of a million two-cell nodes costs
- *            what a level of one big node costs.
- *   choose   a thread per node: ess_kd_choose on its slots (read in place),
- *            then the slots are cleared for the next level (all slots are
- *            empty at the start of every level: a fresh allocation is
- *            filled once).
- *   scan     CUB exclusive sum of the child counts (0 or 2) -> the
- *            children's indices in the next level.
- *   scan     CUB exclusive sum over the cells of 1 (goes left) or 2^32
- *            (goes right) -> S; left and right ranks in one 64-bit sum.
- *   emit     a thread per node: its output node (first_child known now),
- *            its children's records (boxes, plans, halting, segments from
- *            S at its segment's ends).
- *   scatter  a thread per cell: stable into its child's segment; cells of
- *            leaves are dropped.
+ *   reduce   a warp per 256 consecutive cells, a lane per 8 of them: each
+ *            lane folds its cells into one running box per axis while
+ *            (node, slot) stays the same (consecutive cells of a segment
+ *            are Morton neighbours, so it mostly does), and flushes it with
+ *            atomic min/max into the node's slots in global memory; the
+ *            lanes' last boxes are first united per (node, slot) across
+ *            the warp (match and reduce) and flushed once each. No shared memory: the cost does not grow
+ *            with --bins. Cells of small nodes (kp_small: at most KP_SMALL
+ *            cells, bins <= 4) are left to choose.
+ *   choose   a thread per node: a small node's thread unites its cells'
+ *            boxes by slot itself, in registers; the others read their
+ *            slots in place and clear them for the next level (all slots
+ *            are empty at the start of every level: a fresh allocation is
+ *            filled once). ess_kd_choose decides; each block sums its
+ *            chunk's child counts (0 or 2).
+ *   child    the children's indices in the next level (a scan of those
+ *            counts); each block sums its chunk of the cells' sides: 1
+ *            (goes left) or 2^32 (goes right).
+ *   side     the scan of the sides -> S; left and right ranks in one
+ *            64-bit sum.
+ *   emit + scatter, one launch: a thread per node emits its output node
+ *            (first_child known now) and its children's records (boxes,
+ *            plans, halting, segments from S at its segment's ends); a
+ *            thread per cell moves it, stable, into its child's segment;
+ *            cells of leaves are dropped.
+ * choose, child and side run on a fixed number of blocks, each owning one
+ * contiguous chunk of the nodes and one of the cells (kp_chunk): a scan is
+ * a sum per chunk, then a rescan of each chunk from the sums before it, so
+ * a level costs five plain launches (CUB's device scans cost two launches
+ * each and a dispatch on the host).
  * The kernels read a level's sizes (nodes, cells, output index) from a
  * header in device memory that the level before wrote (kp_head), so the
  * host enqueues KP_BATCH levels at a time, every launch sized for the most
@@ -66,9 +74,8 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include <cub/device/device_scan.cuh>
-#include <thrust/iterator/counting_iterator.h>
-#include <thrust/iterator/transform_iterator.h>
+#include <cub/block/block_reduce.cuh>
+#include <cub/block/block_scan.cuh>
 
 #include "kd.cuh"
 #include "kd_level.cuh"
@@ -78,6 +85,9 @@
 #define KP_CH (32 * KP_K)            /* cells per warp of the reduce */
 #define KP_NONE 0xffffffffu
 #define KP_BATCH 8                   /* levels enqueued per host round trip */
+#define KP_ITEMS 4                   /* items per thread of a scan tile */
+#define KP_TILE (KP_THREADS * KP_ITEMS)
+#define KP_PARTS_PER_SM 8            /* blocks of the chunked kernels, per SM */
 
 static size_t kp_slot_boxes(uint32_t count, int N)
 {
@@ -101,12 +111,14 @@ __global__ void __launch_bounds__(KP_THREADS, 3)
     ess_kd_plan plan;
     int halts = 1;
     for (int k = 0; k < KP_K; k++) {
-        const uint64_t i = base + (uint64_t)k * 32 + (uint64_t)lane;
+        /* a lane's cells are consecutive: Morton neighbours, mostly of one
+         * node and slot, so that a lane mostly ends with one run */
+        const uint64_t i = base + (uint64_t)lane * KP_K + (uint64_t)k;
         if (i >= cells) break;
         const uint32_t j = node_of[i];
         if (j != cj) {
             cj = j;
-            halts = nodes[j].halts;
+            halts = nodes[j].halts || kp_small(nodes[j], N);
             plan = nodes[j].plan;
         }
         if (halts) continue;
@@ -127,101 +139,175 @@ __global__ void __launch_bounds__(KP_THREADS, 3)
         }
         run = j;
     }
-    /* The lanes' last runs: one flush for the warp where they all agree. */
+    /* The lanes' last runs: one flush per (node, slot) of the warp. */
     const int valid = run != KP_NONE;
-    const unsigned vm = __ballot_sync(KD_FULL, valid);
-    if (!vm) return;
-    const int leader = __ffs((int)vm) - 1;
-    const uint32_t lj = __shfl_sync(KD_FULL, run, leader);
+#if __CUDA_ARCH__ >= 800
 #pragma unroll
     for (int a = 0; a < 3; a++) {
-        const int32_t ls = __shfl_sync(KD_FULL, rs[a], leader);
-        if (__all_sync(KD_FULL, !valid || (run == lj && rs[a] == ls))) {
-            ess_kd_box b = acc[a];
-            if (!valid) ess_kd_box_clear(&b);
-            kd_warp_union(b);
-            if (lane == leader) kd_atomic_union(kp_slots_of(slots, lj, N) + a * ESS_KD_MAX_SLOTS + ls, b);
-        } else if (valid) {
-            kd_atomic_union(kp_slots_of(slots, run, N) + a * ESS_KD_MAX_SLOTS + rs[a], acc[a]);
+        const unsigned long long key = valid ? ((unsigned long long)run << 32) | (uint32_t)rs[a] : ~0ull;
+        const unsigned group = __match_any_sync(KD_FULL, key);
+        if (!valid) continue;
+        ess_kd_box b;
+#pragma unroll
+        for (int c = 0; c < 3; c++) {
+            b.lo[c] = __reduce_min_sync(group, acc[a].lo[c]);
+            b.hi[c] = __reduce_max_sync(group, acc[a].hi[c]);
         }
+        if (lane == __ffs((int)group) - 1) kd_atomic_union(kp_slots_of(slots, run, N) + a * ESS_KD_MAX_SLOTS + rs[a], b);
     }
+#else
+    /* (no warp reductions before sm_80: each lane flushes its own) */
+    if (valid)
+        for (int a = 0; a < 3; a++) kd_atomic_union(kp_slots_of(slots, run, N) + a * ESS_KD_MAX_SLOTS + rs[a], acc[a]);
+#endif
 }
 
 /* ---- choose ------------------------------------------------------------------- */
 
-__global__ void __launch_bounds__(KP_THREADS)
-    kp_choose_kernel(const kp_node *nodes, const kp_head *h, ess_kd_box *slots, int N, ess_kd_choice *dec)
+/* ---- the chunked kernels: choose, the two scans ---------------------------------------
+ * They run on a fixed number of blocks, parts: block b owns the b-th
+ * contiguous chunk of a level's nodes and the b-th of its cells (sizes from
+ * the header). A scan is then a sum per chunk (kept in part[b]) followed by
+ * a rescan of each chunk from the sum of the parts before it: two passes
+ * and no look-back, so that a level is five launches whose host cost is a
+ * <<<>>> each (CUB's device scans were two launches each, with their
+ * dispatch). The last block writes the total after the last item. */
+
+/* The sum over the block of each thread's v (every thread gets it). */
+template <typename V> __device__ __forceinline__ V kp_block_sum(V v)
 {
-    const uint32_t j = blockIdx.x * blockDim.x + threadIdx.x;
-    if (j < h->count) kp_choose_node(nodes, j, slots, N, dec);
+    typedef cub::BlockReduce<V, KP_THREADS> R;
+    __shared__ typename R::TempStorage tmp;
+    __shared__ V total;
+    v = R(tmp).Sum(v);
+    if (threadIdx.x == 0) total = v;
+    __syncthreads();
+    v = total;
+    __syncthreads();
+    return v;
 }
 
-/* ---- the scans' inputs (counting iterators through these) -------------------------- */
+/* The sum of part[0..b). */
+template <typename V> __device__ __forceinline__ V kp_parts_before(const V *part, uint32_t b)
+{
+    V v = 0;
+    for (uint32_t t = threadIdx.x; t < b; t += KP_THREADS) v += part[t];
+    return kp_block_sum<V>(v);
+}
 
-struct kp_child_count {
-    const ess_kd_choice *dec;
-    const kp_head *h;
-    __host__ __device__ uint32_t operator()(uint32_t j) const { return j < h->count && dec[j].split ? 2u : 0u; }
-};
-
-struct kp_cell_side {
-    const uint64_t *keys;
-    const uint32_t *node_of;
-    const ess_kd_choice *dec;
-    const kp_head *h;
-    __host__ __device__ uint64_t operator()(uint32_t i) const
-    {
-        return i < h->cells ? kp_side(keys, node_of, dec, i) : 0ull;
+/* out[i] = carry + the sum of value(lo..i) exclusive, for i in [lo, hi);
+ * returns carry plus the chunk's sum. */
+template <typename V, class F>
+__device__ __forceinline__ V kp_scan_chunk(uint32_t lo, uint32_t hi, V carry, const F &value, V *out)
+{
+    typedef cub::BlockScan<V, KP_THREADS> Scan;
+    __shared__ typename Scan::TempStorage tmp;
+    for (uint32_t t0 = lo; t0 < hi; t0 += KP_TILE) {
+        V v[KP_ITEMS];
+#pragma unroll
+        for (int k = 0; k < KP_ITEMS; k++) {
+            const uint32_t i = t0 + threadIdx.x * KP_ITEMS + k;
+            v[k] = i < hi ? value(i) : V(0);
+        }
+        V sum;
+        Scan(tmp).ExclusiveSum(v, v, sum);
+#pragma unroll
+        for (int k = 0; k < KP_ITEMS; k++) {
+            const uint32_t i = t0 + threadIdx.x * KP_ITEMS + k;
+            if (i < hi) out[i] = carry + v[k];
+        }
+        carry += sum;
+        __syncthreads();
     }
-};
+    return carry;
+}
 
-typedef thrust::transform_iterator<kp_child_count, thrust::counting_iterator<uint32_t>> kp_child_it;
-typedef thrust::transform_iterator<kp_cell_side, thrust::counting_iterator<uint32_t>> kp_side_it;
+/* choose, and the chunk's child count (0 or 2 a node) into node_part. */
+__global__ void __launch_bounds__(KP_THREADS, 2)
+    kp_choose_kernel(const kp_node *nodes, const kp_head *h, const uint64_t *keys, const uint32_t *boxes,
+                     ess_kd_box *slots, int N, ess_kd_choice *dec, uint32_t *node_part, uint32_t parts)
+{
+    uint32_t lo, hi, sum = 0;
+    kp_chunk(h->count, blockIdx.x, parts, &lo, &hi);
+    for (uint32_t j = lo + threadIdx.x; j < hi; j += KP_THREADS)
+        sum += kp_choose_node(nodes, j, keys, boxes, slots, N, dec) ? 2u : 0u;
+    sum = kp_block_sum<uint32_t>(sum);
+    if (threadIdx.x == 0) node_part[blockIdx.x] = sum;
+}
+
+/* The children's indices (child[count] their number), and the chunk's
+ * sum of the cells' sides into cell_part. */
+__global__ void __launch_bounds__(KP_THREADS)
+    kp_child_kernel(const kp_head *h, const ess_kd_choice *dec, const uint32_t *node_part, uint32_t *child,
+                    const uint64_t *keys, const uint32_t *node_of, uint64_t *cell_part, uint32_t parts)
+{
+    const uint32_t count = h->count, cells = h->cells;
+    uint32_t lo, hi;
+    kp_chunk(count, blockIdx.x, parts, &lo, &hi);
+    const uint32_t end = kp_scan_chunk<uint32_t>(
+        lo, hi, kp_parts_before(node_part, blockIdx.x), [&](uint32_t j) { return dec[j].split ? 2u : 0u; }, child);
+    if (blockIdx.x == parts - 1 && threadIdx.x == 0) child[count] = end;
+    kp_chunk(cells, blockIdx.x, parts, &lo, &hi);
+    uint64_t sum = 0;
+    for (uint32_t i = lo + threadIdx.x; i < hi; i += KP_THREADS) sum += kp_side(keys, node_of, dec, i);
+    sum = kp_block_sum<uint64_t>(sum);
+    if (threadIdx.x == 0) cell_part[blockIdx.x] = sum;
+}
+
+/* S: the cells' sides scanned (S[cells] the totals). */
+__global__ void __launch_bounds__(KP_THREADS)
+    kp_side_kernel(const kp_head *h, const uint64_t *keys, const uint32_t *node_of, const ess_kd_choice *dec,
+                   const uint64_t *cell_part, uint64_t *S, uint32_t parts)
+{
+    const uint32_t cells = h->cells;
+    uint32_t lo, hi;
+    kp_chunk(cells, blockIdx.x, parts, &lo, &hi);
+    const uint64_t end = kp_scan_chunk<uint64_t>(
+        lo, hi, kp_parts_before(cell_part, blockIdx.x), [&](uint32_t i) { return kp_side(keys, node_of, dec, i); }, S);
+    if (blockIdx.x == parts - 1 && threadIdx.x == 0) S[cells] = end;
+}
 
 /* ---- emit, scatter ---------------------------------------------------------------- */
 
-/* L's sizes come from the header h; the first thread writes h[1]. */
+/* emit and scatter in one launch: thread i emits node i (i < count: a
+ * level never has more nodes than cells) and moves cell i. L's sizes come
+ * from the header h; the first thread writes h[1]. */
 __global__ void __launch_bounds__(KP_THREADS)
-    kp_emit_kernel(kp_level L, kp_head *h, const kp_node *nodes, const ess_kd_choice *dec, const uint32_t *child,
-                   const uint64_t *S, ess_node *out, kp_node *next)
+    kp_emit_scatter_kernel(kp_level L, kp_head *h, const kp_node *nodes, const ess_kd_choice *dec,
+                           const uint32_t *child, const uint64_t *S, ess_node *out, kp_node *next,
+                           const uint64_t *keys, const uint32_t *boxes, const uint32_t *node_of, uint64_t *nkeys,
+                           uint32_t *nboxes, uint32_t *nnode_of)
 {
-    const uint32_t j = blockIdx.x * blockDim.x + threadIdx.x;
+    const uint32_t i = blockIdx.x * blockDim.x + threadIdx.x;
     L.count = h->count;
     L.cells = h->cells;
     L.base = h->base;
-    if (j == 0) {
+    if (i == 0) {
         /* fail stays as the build's memset left it or a node set it */
         const kp_head nh = kp_next_head(L, child, S);
         h[1].count = nh.count;
         h[1].cells = nh.cells;
         h[1].base = nh.base;
     }
-    if (j < L.count && kp_emit_node(L, nodes, dec, child, S, out, next, j)) atomicOr(&h[1].fail, 1u);
-}
-
-__global__ void __launch_bounds__(KP_THREADS)
-    kp_scatter_kernel(const kp_head *h, const uint64_t *keys, const uint32_t *boxes, const uint32_t *node_of,
-                      const kp_node *nodes, const ess_kd_choice *dec, const uint32_t *child, const uint64_t *S,
-                      uint64_t *nkeys, uint32_t *nboxes, uint32_t *nnode_of)
-{
-    const uint32_t i = blockIdx.x * blockDim.x + threadIdx.x;
-    if (i < h->cells) kp_scatter_cell(i, keys, boxes, node_of, nodes, dec, child, S, nkeys, nboxes, nnode_of);
+    if (i < L.count && kp_emit_node(L, nodes, dec, child, S, out, next, i)) atomicOr(&h[1].fail, 1u);
+    if (i < L.cells) kp_scatter_cell(i, keys, boxes, node_of, nodes, dec, child, S, nkeys, nboxes, nnode_of);
 }
 
 /* ---- the builder -------------------------------------------------------------------- */
 
-/* The per-build arrays, sized by the n cells: node ids (two buffers), S, CUB's scratch. */
+/* The per-build arrays, sized by the n cells: node ids (two buffers), S;
+ * the headers; the chunked kernels' per-block sums. */
 struct kp_work {
     uint32_t *node_of[2];
     uint64_t *S;
     kp_head *heads;            /* level l (1-based) at heads[l] */
-    void *temp;
-    size_t temp_bytes;
+    uint32_t *node_part;       /* [parts] */
+    uint64_t *cell_part;       /* [parts] */
 };
 
 #define KP_HEADS (ESS_HIERARCHY_MAX_HEIGHT + KP_BATCH + 2)
 
-static size_t kp_carve_work(void *base, uint64_t n, size_t temp_bytes, kp_work *w)
+static size_t kp_carve_work(void *base, uint64_t n, uint32_t parts, kp_work *w)
 {
     char *b = (char *)base;
     size_t off = 0;
@@ -233,11 +319,10 @@ static size_t kp_carve_work(void *base, uint64_t n, size_t temp_bytes, kp_work *
     off += kd_align(sizeof(uint64_t) * (size_t)(n + 1));
     if (w) w->heads = (kp_head *)(b + off);
     off += kd_align(sizeof(kp_head) * KP_HEADS);
-    if (w) {
-        w->temp = b + off;
-        w->temp_bytes = temp_bytes;
-    }
-    return off + kd_align(temp_bytes);
+    if (w) w->node_part = (uint32_t *)(b + off);
+    off += kd_align(sizeof(uint32_t) * parts);
+    if (w) w->cell_part = (uint64_t *)(b + off);
+    return off + kd_align(sizeof(uint64_t) * parts);
 }
 
 /* A per-level array of at least need elements of size bytes, doubling. */
@@ -302,24 +387,19 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     L.deep = p->halt == ESS_HALT_DEEP;
     L.mls3 = (uint64_t)p->mls * p->mls * p->mls;
 
-    /* CUB's scratch for the larger of the two scans (the node scan has at
-     * most n + 1 items too: every node of a level owns a cell) */
-    size_t tb_cells = 0, tb_nodes = 0;
-    {
-        kp_side_it si(thrust::counting_iterator<uint32_t>(0), kp_cell_side{NULL, NULL, NULL, NULL});
-        kp_child_it ci(thrust::counting_iterator<uint32_t>(0), kp_child_count{NULL, NULL});
-        ESS_CU(err, cub::DeviceScan::ExclusiveSum(NULL, tb_cells, si, (uint64_t *)NULL, (uint32_t)(n + 1), c->stream),
-               "cub::DeviceScan::ExclusiveSum(size query, cells)");
-        ESS_CU(err, cub::DeviceScan::ExclusiveSum(NULL, tb_nodes, ci, (uint32_t *)NULL, (uint32_t)(n + 1), c->stream),
-               "cub::DeviceScan::ExclusiveSum(size query, nodes)");
-    }
-    const size_t temp_bytes = tb_cells > tb_nodes ? tb_cells : tb_nodes;
+    /* the chunked kernels' blocks: a few per SM, fewer where the cells
+     * would not fill a tile each */
+    int sms = 0;
+    ESS_CU(err, cudaDeviceGetAttribute(&sms, cudaDevAttrMultiProcessorCount, c->device),
+           "cudaDeviceGetAttribute(multiprocessors of device %d)", c->device);
+    const uint64_t tiles = (n + KP_TILE - 1) / KP_TILE, most = (uint64_t)(sms > 0 ? sms : 1) * KP_PARTS_PER_SM;
+    const uint32_t parts = (uint32_t)(tiles < 1 ? 1 : tiles < most ? tiles : most);
     char what[160];
     snprintf(what, sizeof what, "the parallel builder's per-cell arrays (%llu cells)", (unsigned long long)n);
-    ess_status st = kd_reserve(c, &K->d_work, &K->work_cap, kp_carve_work(NULL, n, temp_bytes, NULL), what, err);
+    ess_status st = kd_reserve(c, &K->d_work, &K->work_cap, kp_carve_work(NULL, n, parts, NULL), what, err);
     if (st) return st;
     kp_work W;
-    kp_carve_work(K->d_work, n, temp_bytes, &W);
+    kp_carve_work(K->d_work, n, parts, &W);
     /* the output: a tree whose every leaf owns a cell has at most 2n - 1 nodes */
     const uint64_t out_nodes = 2 * n > 1 ? 2 * n - 1 : 1;
     snprintf(what, sizeof what, "the k-d tree's nodes (at most %llu)", (unsigned long long)out_nodes);
@@ -327,6 +407,20 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     if (st) return st;
     L.out_cap = (uint32_t)out_nodes;
 
+    /* The level arrays at the most a level can hold (one node per cell),
+     * before the split is timed: grown during the build, each regrowth was
+     * a stream sync, cudaFree and cudaMalloc between two levels (on an
+     * H100, N-body 1024^3's split went from 5.8 to 3.3 ms without them;
+     * bench/RESULTS.md). Where that would take more than a quarter of the
+     * free memory they grow level by level as before. */
+    {
+        const size_t per_node = sizeof(ess_kd_choice) + sizeof(uint32_t) + 2 * sizeof(kp_node);
+        const size_t most = per_node * (size_t)n + kp_slot_boxes((uint32_t)n, N) * sizeof(ess_kd_box);
+        size_t free_b = 0, total_b = 0;
+        ESS_CU(err, cudaMemGetInfo(&free_b, &total_b), "cudaMemGetInfo(device %d)", c->device);
+        st = kp_level_arrays(c, most <= free_b / 4 ? (uint32_t)n : 1u, N, 0, 0, err);
+        if (st) return st;
+    }
     ESS_CU(err, cudaEventRecord(K->ev[0], c->stream), "cudaEventRecord(cuda kd split)");
     /* the root */
     kp_node root;
@@ -340,8 +434,6 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     root.parent = UINT32_MAX;
     root.depth = 1;
     root.halts = ess_kd_halts(L.root_vol, 1, L.deep, L.root_vol);
-    st = kp_level_arrays(c, 1, N, 0, 0, err);
-    if (st) return st;
     const kp_head root_head = {1u, (uint32_t)n, 0u, 0u};
     ESS_CU(err, ess_cuda_copy(c, K->d_lvl[0], &root, sizeof root, cudaMemcpyHostToDevice), "cudaMemcpyAsync(cuda kd root)");
     ESS_CU(err, cudaMemsetAsync(W.heads, 0, sizeof(kp_head) * KP_HEADS, c->stream), "cudaMemsetAsync(cuda kd headers)");
@@ -387,26 +479,21 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
             const uint64_t *keys = K->keys[cc];
             const uint32_t *boxes = K->boxes[cc];
             const uint32_t *node_of = W.node_of[cn];
-            const unsigned nblocks = kd_blocks(bound[k], KP_THREADS);
             L.next_cap = bound[k + 1];
             kp_reduce_kernel<<<rblocks, KP_THREADS, 0, c->stream>>>(keys, boxes, node_of, h, nodes, slots, N);
             ESS_CU_LAUNCH(err, "cuda kd parallel reduce kernel");
-            kp_choose_kernel<<<nblocks, KP_THREADS, 0, c->stream>>>(nodes, h, slots, N, dec);
+            kp_choose_kernel<<<parts, KP_THREADS, 0, c->stream>>>(nodes, h, keys, boxes, slots, N, dec, W.node_part,
+                                                                  parts);
             ESS_CU_LAUNCH(err, "cuda kd parallel choose kernel");
-            size_t tb = W.temp_bytes;
-            kp_child_it ci(thrust::counting_iterator<uint32_t>(0), kp_child_count{dec, h});
-            ESS_CU(err, cub::DeviceScan::ExclusiveSum(W.temp, tb, ci, child, bound[k] + 1, c->stream),
-                   "cub::DeviceScan::ExclusiveSum(child counts of up to %u nodes)", bound[k]);
-            tb = W.temp_bytes;
-            kp_side_it si(thrust::counting_iterator<uint32_t>(0), kp_cell_side{keys, node_of, dec, h});
-            ESS_CU(err, cub::DeviceScan::ExclusiveSum(W.temp, tb, si, W.S, cells + 1, c->stream),
-                   "cub::DeviceScan::ExclusiveSum(sides of up to %u cells)", cells);
-            kp_emit_kernel<<<nblocks, KP_THREADS, 0, c->stream>>>(L, h, nodes, dec, child, W.S, (ess_node *)K->d_out,
-                                                                  next);
-            ESS_CU_LAUNCH(err, "cuda kd parallel emit kernel");
-            kp_scatter_kernel<<<cblocks, KP_THREADS, 0, c->stream>>>(
-                h, keys, boxes, node_of, nodes, dec, child, W.S, K->keys[cc ^ 1], K->boxes[cc ^ 1], W.node_of[cn ^ 1]);
-            ESS_CU_LAUNCH(err, "cuda kd parallel scatter kernel");
+            kp_child_kernel<<<parts, KP_THREADS, 0, c->stream>>>(h, dec, W.node_part, child, keys, node_of,
+                                                                 W.cell_part, parts);
+            ESS_CU_LAUNCH(err, "cuda kd parallel child kernel");
+            kp_side_kernel<<<parts, KP_THREADS, 0, c->stream>>>(h, keys, node_of, dec, W.cell_part, W.S, parts);
+            ESS_CU_LAUNCH(err, "cuda kd parallel side kernel");
+            kp_emit_scatter_kernel<<<cblocks, KP_THREADS, 0, c->stream>>>(
+                L, h, nodes, dec, child, W.S, (ess_node *)K->d_out, next, keys, boxes, node_of, K->keys[cc ^ 1],
+                K->boxes[cc ^ 1], W.node_of[cn ^ 1]);
+            ESS_CU_LAUNCH(err, "cuda kd parallel emit/scatter kernel");
             nb ^= 1;
             cc ^= 1;
             cn ^= 1;

@@ -70,7 +70,9 @@
  * cells' own 24; per node a level may hold (at most one per cell) 2 x 84
  * (records) + 60 (decision) + 4 (child index) + slots; the output, 32 bytes
  * a node, for the most nodes a tree of n cells can have (2n - 1: every leaf
- * owns a cell). Phases: split (events around the levels), download. */
+ * owns a cell). The level arrays are reserved for n nodes before the split
+ * starts where that takes at most a quarter of the free memory, else grown
+ * per batch. Phases: split (events around the levels), download. */
 #include <stdlib.h>
 #include <string.h>
 

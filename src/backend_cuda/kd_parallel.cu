@@ -14,9 +14,10 @@
  *            are Morton neighbours, so it mostly does), and flushes it with
  *            atomic min/max into the node's slots in global memory; the
  *            lanes' last boxes are first united per (node, slot) across
- *            the warp (match and reduce) and flushed once each. No shared memory: the cost does not grow
- *            with --bins. Cells of small nodes (kp_small: at most KP_SMALL
- *            cells, bins <= 4) are left to choose.
+ *            the warp (match and reduce) and flushed once each. No
+ *            shared memory: the cost does not grow with --bins. Cells of
+ *            small nodes (kp_small: at most KP_SMALL cells, bins <= 4) are
+ *            left to choose.
  *   choose   a thread per node: a small node's thread unites its cells'
  *            boxes by slot itself, in registers; the others read their
  *            slots in place and clear them for the next level (all slots
@@ -163,8 +164,6 @@ __global__ void __launch_bounds__(KP_THREADS, 3)
         for (int a = 0; a < 3; a++) kd_atomic_union(kp_slots_of(slots, run, N) + a * ESS_KD_MAX_SLOTS + rs[a], acc[a]);
 #endif
 }
-
-/* ---- choose ------------------------------------------------------------------- */
 
 /* ---- the chunked kernels: choose, the two scans ---------------------------------------
  * They run on a fixed number of blocks, parts: block b owns the b-th
@@ -338,6 +337,14 @@ static ess_status kp_level_array(ess_cuda_ctx *c, void **p, size_t *cap, size_t 
 
 /* The arrays of levels that hold at most cap nodes (cap <= n); the node
  * records of the current level, d_lvl[cur] (keep of them), are kept. */
+/* The bytes of the level arrays for levels of at most cap nodes
+ * (kp_level_arrays allocates them). */
+static size_t kp_level_bytes(uint32_t cap, int N)
+{
+    return (size_t)cap * (sizeof(ess_kd_choice) + 2 * sizeof(kp_node)) + ((size_t)cap + 1) * sizeof(uint32_t) +
+           kp_slot_boxes(cap, N) * sizeof(ess_kd_box);
+}
+
 static ess_status kp_level_arrays(ess_cuda_ctx *c, uint32_t cap, int N, int cur, uint32_t keep, ess_error *err)
 {
     ess_cuda_kd *K = &c->kd;
@@ -416,11 +423,9 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
      * bench/RESULTS.md). Where that would take more than a quarter of the
      * free memory they grow level by level as before. */
     {
-        const size_t per_node = sizeof(ess_kd_choice) + sizeof(uint32_t) + 2 * sizeof(kp_node);
-        const size_t most = per_node * (size_t)n + kp_slot_boxes((uint32_t)n, N) * sizeof(ess_kd_box);
         size_t free_b = 0, total_b = 0;
         ESS_CU(err, cudaMemGetInfo(&free_b, &total_b), "cudaMemGetInfo(device %d)", c->device);
-        st = kp_level_arrays(c, most <= free_b / 4 ? (uint32_t)n : 1u, N, 0, 0, err);
+        st = kp_level_arrays(c, kp_level_bytes((uint32_t)n, N) <= free_b / 4 ? (uint32_t)n : 1u, N, 0, 0, err);
         if (st) return st;
     }
     ESS_CU(err, cudaEventRecord(K->ev[0], c->stream), "cudaEventRecord(cuda kd split)");

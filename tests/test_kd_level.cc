@@ -97,6 +97,26 @@ struct level_stats {
     uint64_t small_nodes = 0, slot_nodes = 0;   /* nodes chosen by each path */
 };
 
+/* A small node's slots from 32 lanes' shares of its cells (lane l: cells
+ * l, l + 32, ...), united as the warp unites them, equal those of one
+ * thread walking them all. */
+static void check_lane_shares(const kp_node &m, const cells &C)
+{
+    ess_kd_box whole[3 * KP_SMALL_SLOTS], united[3 * KP_SMALL_SLOTS];
+    kp_small_slots(&m, C.keys.data(), C.boxes.data(), 0, 1, whole);
+    for (auto &b : united) ess_kd_box_clear(&b);
+    for (uint32_t lane = 0; lane < 32; lane++) {
+        ess_kd_box share[3 * KP_SMALL_SLOTS];
+        kp_small_slots(&m, C.keys.data(), C.boxes.data(), lane, 32, share);
+        for (int t = 0; t < 3 * KP_SMALL_SLOTS; t++) ess_kd_box_union(&united[t], &share[t]);
+    }
+    for (int t = 0; t < 3 * KP_SMALL_SLOTS; t++)
+        for (int a = 0; a < 3; a++) {
+            assert_int_equal(united[t].lo[a], whole[t].lo[a]);
+            assert_int_equal(united[t].hi[a], whole[t].hi[a]);
+        }
+}
+
 static std::vector<ess_node> level_build(cells C, const params &P, level_stats *st)
 {
     const uint32_t n = (uint32_t)C.keys.size();
@@ -128,7 +148,7 @@ static std::vector<ess_node> level_build(cells C, const params &P, level_stats *
     root.halts = ess_kd_halts(L.root_vol, 1, P.deep, L.root_vol);
     std::vector<kp_node> nodes(1, root);
     std::vector<uint32_t> node_of(n, 0u);
-    kp_head h = {1u, n, 0u, 0u};
+    kp_head h = {1u, n, 0u, 0u, (uint32_t)kp_big(root, P.N), 0u};
     while (h.count) {
         L.count = h.count;
         L.cells = h.cells;
@@ -151,9 +171,14 @@ static std::vector<ess_node> level_build(cells C, const params &P, level_stats *
                                      ess_kd_slot(&m.plan, a, c[a]),
                                  &b);
         }
+        /* the header's count of nodes the reduce folds (emit's) */
+        uint32_t big = 0;
+        for (uint32_t j = 0; j < h.count; j++) big += (uint32_t)kp_big(nodes[j], P.N);
+        assert_int_equal(h.big, big);
         std::vector<ess_kd_choice> dec(h.count);
         for (uint32_t j = 0; j < h.count; j++) {
             if (!nodes[j].halts) (kp_small(nodes[j], P.N) ? st->small_nodes : st->slot_nodes)++;
+            if (!nodes[j].halts && kp_small(nodes[j], P.N)) check_lane_shares(nodes[j], C);
             kp_choose_node(nodes.data(), j, C.keys.data(), C.boxes.data(), slots.data(), P.N, dec.data());
         }
         /* choose leaves the slots empty for the next level */
@@ -164,10 +189,15 @@ static std::vector<ess_node> level_build(cells C, const params &P, level_stats *
         for (uint32_t i = 0; i < h.cells; i++)
             S[i + 1] = S[i] + kp_side(C.keys.data(), node_of.data(), dec.data(), i);
         std::vector<kp_node> next(L.next_cap);
-        for (uint32_t j = 0; j < h.count; j++)
-            assert_int_equal(kp_emit_node(L, nodes.data(), dec.data(), child.data(), S.data(), out.data(), next.data(), j),
-                             0);
-        const kp_head nh = kp_next_head(L, child.data(), S.data());
+        uint32_t next_big = 0;
+        for (uint32_t j = 0; j < h.count; j++) {
+            uint32_t b = 0;
+            assert_int_equal(
+                kp_emit_node(L, nodes.data(), dec.data(), child.data(), S.data(), out.data(), next.data(), j, &b), 0);
+            next_big += b;
+        }
+        kp_head nh = kp_next_head(L, child.data(), S.data());
+        nh.big = next_big;   /* the emit kernel's atomic sum */
         cells D;
         D.keys.assign(nh.cells, 0u);
         D.boxes.assign(nh.cells, 0u);

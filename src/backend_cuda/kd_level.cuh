@@ -25,6 +25,7 @@
  * small (which the bounds below rule out; checked, not assumed). */
 struct kp_head {
     uint32_t count, cells, base, fail;   /* nodes, cells, output index of the first node */
+    uint32_t big, pad;                   /* nodes the reduce folds (kp_big); 0: it has nothing to do */
 };
 
 /* A node of the level being built. */
@@ -50,17 +51,22 @@ KD_HD ess_kd_box *kp_slots_of(ess_kd_box *slots, uint32_t j, int N)
  * reduce leaves its cells alone. */
 KD_HD int kp_small(const kp_node &n, int N) { return N < KP_SMALL_SLOTS && n.seg_count <= KP_SMALL; }
 
+/* A node whose cells the reduce folds into its slots. */
+KD_HD int kp_big(const kp_node &n, int N) { return !n.halts && !kp_small(n, N); }
+
 /* A small node's slots (kp_small), s[a * KP_SMALL_SLOTS + t]: the unions
- * of its cells' boxes by slot, accumulated with every index fixed at
- * compile time, so in registers. */
-KD_HD void kp_small_slots(const kp_node *n, const uint64_t *keys, const uint32_t *boxes, ess_kd_box *s)
+ * by slot of the boxes of its cells first, first + step, ... (all of them
+ * for 0, 1; a warp's lane takes lane, 32 and the warp unites the lanes'),
+ * accumulated with every index fixed at compile time, so in registers. */
+KD_HD void kp_small_slots(const kp_node *n, const uint64_t *keys, const uint32_t *boxes, uint32_t first,
+                          uint32_t step, ess_kd_box *s)
 {
     ess_kd_box acc[3][KP_SMALL_SLOTS];
 KP_UNROLL
     for (int a = 0; a < 3; a++)
 KP_UNROLL
         for (int t = 0; t < KP_SMALL_SLOTS; t++) ess_kd_box_clear(&acc[a][t]);
-    for (uint32_t i = n->seg_begin, e = n->seg_begin + n->seg_count; i < e; i++) {
+    for (uint32_t i = n->seg_begin + first, e = n->seg_begin + n->seg_count; i < e; i += step) {
         int32_t c[3];
         kd_cell_of(keys[i], c);
         ess_kd_box b;
@@ -79,6 +85,31 @@ KP_UNROLL
         for (int t = 0; t < KP_SMALL_SLOTS; t++) s[a * KP_SMALL_SLOTS + t] = acc[a][t];
 }
 
+/* A decision with no split (a leaf). */
+KD_HD ess_kd_choice kp_no_split(void)
+{
+    ess_kd_choice ch;
+    ch.split = 0;
+    ch.axis = -1;
+    ch.plane = 0;
+    ess_kd_box_clear(&ch.child[0]);
+    ess_kd_box_clear(&ch.child[1]);
+    return ch;
+}
+
+/* The decision of node j, not small: a leaf if it halts, else from its
+ * slots, which are left empty for the next level. */
+KD_HD ess_kd_choice kp_choose_slots(const kp_node *nodes, uint32_t j, ess_kd_box *slots, int N)
+{
+    const kp_node *n = &nodes[j];
+    if (n->halts) return kp_no_split();
+    ess_kd_box *s = kp_slots_of(slots, j, N);
+    const ess_kd_choice ch = ess_kd_choose(&n->plan, n->lo, n->hi, s);
+    for (int a = 0; a < 3; a++)
+        for (int t = 0; t <= N; t++) ess_kd_box_clear(&s[a * ESS_KD_MAX_SLOTS + t]);
+    return ch;
+}
+
 /* Node j's decision (returned: whether it splits); its slots are left
  * empty for the next level. */
 KD_HD int kp_choose_node(const kp_node *nodes, uint32_t j, const uint64_t *keys, const uint32_t *boxes,
@@ -86,20 +117,12 @@ KD_HD int kp_choose_node(const kp_node *nodes, uint32_t j, const uint64_t *keys,
 {
     const kp_node *n = &nodes[j];
     ess_kd_choice ch;
-    ch.split = 0;
-    ch.axis = -1;
-    ch.plane = 0;
-    ess_kd_box_clear(&ch.child[0]);
-    ess_kd_box_clear(&ch.child[1]);
     if (!n->halts && kp_small(*n, N)) {
         ess_kd_box s[3 * KP_SMALL_SLOTS];
-        kp_small_slots(n, keys, boxes, s);
+        kp_small_slots(n, keys, boxes, 0, 1, s);
         ch = ess_kd_choose_in(&n->plan, n->lo, n->hi, s, KP_SMALL_SLOTS);
-    } else if (!n->halts) {
-        ess_kd_box *s = kp_slots_of(slots, j, N);
-        ch = ess_kd_choose(&n->plan, n->lo, n->hi, s);
-        for (int a = 0; a < 3; a++)
-            for (int t = 0; t <= N; t++) ess_kd_box_clear(&s[a * ESS_KD_MAX_SLOTS + t]);
+    } else {
+        ch = kp_choose_slots(nodes, j, slots, N);
     }
     dec[j] = ch;
     return ch.split;
@@ -137,14 +160,18 @@ KD_HD kp_head kp_next_head(const kp_level &L, const uint32_t *child, const uint6
     n.cells = (uint32_t)t + (uint32_t)(t >> 32);
     n.base = L.base + L.count;
     n.fail = 0;
+    n.big = 0;   /* counted by emit (kp_emit_node's big) */
+    n.pad = 0;
     return n;
 }
 
 /* Node j's output node and its children's records; 0, or 1 where the
- * arrays are too small for them (nothing written then). */
+ * arrays are too small for them (nothing written then). *big: how many of
+ * the children the next level's reduce folds (kp_big). */
 KD_HD int kp_emit_node(const kp_level &L, const kp_node *nodes, const ess_kd_choice *dec, const uint32_t *child,
-                       const uint64_t *S, ess_node *out, kp_node *next, uint32_t j)
+                       const uint64_t *S, ess_node *out, kp_node *next, uint32_t j, uint32_t *big)
 {
+    *big = 0;
     const kp_node &n = nodes[j];
     const ess_kd_choice &d = dec[j];
     ess_node o;
@@ -172,6 +199,7 @@ KD_HD int kp_emit_node(const kp_level &L, const kp_node *nodes, const ess_kd_cho
         m.seg_begin = s ? le + rb : lb + rb;
         m.seg_count = s ? re - rb : le - lb;
         m.pad = 0;
+        *big += (uint32_t)kp_big(m, L.N);
         next[child[j] + (uint32_t)s] = m;
     }
     return 0;

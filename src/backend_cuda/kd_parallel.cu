@@ -17,13 +17,15 @@
  *            the warp (match and reduce) and flushed once each. No
  *            shared memory: the cost does not grow with --bins. Cells of
  *            small nodes (kp_small: at most KP_SMALL cells, bins <= 4) are
- *            left to choose.
- *   choose   a thread per node: a small node's thread unites its cells'
- *            boxes by slot itself, in registers; the others read their
- *            slots in place and clear them for the next level (all slots
- *            are empty at the start of every level: a fresh allocation is
- *            filled once). ess_kd_choose decides; each block sums its
- *            chunk's child counts (0 or 2).
+ *            left to choose; a level without other nodes to split (the
+ *            header's big count, from emit) returns at once.
+ *   choose   a warp per node: a small node's lanes unite its cells'
+ *            boxes by slot themselves, in registers, then across the warp;
+ *            for the others lane 0 reads their slots in place and clears
+ *            them for the next level (all slots are empty at the start of
+ *            every level: a fresh allocation is filled once).
+ *            ess_kd_choose decides; each block sums its chunk's child
+ *            counts (0 or 2).
  *   child    the children's indices in the next level (a scan of those
  *            counts); each block sums its chunk of the cells' sides: 1
  *            (goes left) or 2^32 (goes right).
@@ -104,6 +106,8 @@ __global__ void __launch_bounds__(KP_THREADS, 3)
     kp_reduce_kernel(const uint64_t *keys, const uint32_t *boxes, const uint32_t *node_of, const kp_head *h,
                      const kp_node *nodes, ess_kd_box *slots, int N)
 {
+    /* a level of small nodes and leaves only: choose does it all */
+    if (h->big == 0) return;
     const uint32_t cells = h->cells;
     const int lane = threadIdx.x & 31;
     const uint64_t base = ((uint64_t)blockIdx.x * blockDim.x + threadIdx.x - lane) * KP_K;
@@ -223,15 +227,54 @@ __device__ __forceinline__ V kp_scan_chunk(uint32_t lo, uint32_t hi, V carry, co
     return carry;
 }
 
-/* choose, and the chunk's child count (0 or 2 a node) into node_part. */
+/* The union over the warp of each of a small node's slots (every lane
+ * calls it): one warp reduction per coordinate where the GPU has them. */
+__device__ __forceinline__ void kp_warp_slots(ess_kd_box *s)
+{
+#pragma unroll
+    for (int t = 0; t < 3 * KP_SMALL_SLOTS; t++) {
+#if __CUDA_ARCH__ >= 800
+#pragma unroll
+        for (int a = 0; a < 3; a++) {
+            s[t].lo[a] = __reduce_min_sync(KD_FULL, s[t].lo[a]);
+            s[t].hi[a] = __reduce_max_sync(KD_FULL, s[t].hi[a]);
+        }
+#else
+        kd_warp_union(s[t]);
+#endif
+    }
+}
+
+/* choose, a warp per node, and the chunk's child count (0 or 2 a node)
+ * into node_part. A small node's cells are shared by the warp's lanes
+ * (lane l takes l, l + 32) and their slot boxes united across the warp:
+ * one thread walking up to KP_SMALL cells in turn was most of a level's
+ * time on small volumes (bench/RESULTS.md, fifth session). Lane 0 decides;
+ * a node with slots is lane 0's alone. */
 __global__ void __launch_bounds__(KP_THREADS, 2)
     kp_choose_kernel(const kp_node *nodes, const kp_head *h, const uint64_t *keys, const uint32_t *boxes,
                      ess_kd_box *slots, int N, ess_kd_choice *dec, uint32_t *node_part, uint32_t parts)
 {
     uint32_t lo, hi, sum = 0;
     kp_chunk(h->count, blockIdx.x, parts, &lo, &hi);
-    for (uint32_t j = lo + threadIdx.x; j < hi; j += KP_THREADS)
-        sum += kp_choose_node(nodes, j, keys, boxes, slots, N, dec) ? 2u : 0u;
+    const uint32_t lane = threadIdx.x & 31;
+    for (uint32_t j = lo + (threadIdx.x >> 5); j < hi; j += KP_THREADS / 32) {
+        const kp_node *n = &nodes[j];
+        int split = 0;
+        if (!n->halts && kp_small(*n, N)) {
+            ess_kd_box s[3 * KP_SMALL_SLOTS];
+            kp_small_slots(n, keys, boxes, lane, 32, s);
+            kp_warp_slots(s);
+            if (lane == 0) {
+                dec[j] = ess_kd_choose_in(&n->plan, n->lo, n->hi, s, KP_SMALL_SLOTS);
+                split = dec[j].split;
+            }
+        } else if (lane == 0) {
+            dec[j] = kp_choose_slots(nodes, j, slots, N);
+            split = dec[j].split;
+        }
+        sum += split ? 2u : 0u;
+    }
     sum = kp_block_sum<uint32_t>(sum);
     if (threadIdx.x == 0) node_part[blockIdx.x] = sum;
 }
@@ -290,7 +333,9 @@ __global__ void __launch_bounds__(KP_THREADS)
         h[1].cells = nh.cells;
         h[1].base = nh.base;
     }
-    if (i < L.count && kp_emit_node(L, nodes, dec, child, S, out, next, i)) atomicOr(&h[1].fail, 1u);
+    uint32_t big = 0;
+    if (i < L.count && kp_emit_node(L, nodes, dec, child, S, out, next, i, &big)) atomicOr(&h[1].fail, 1u);
+    if (big) atomicAdd(&h[1].big, big);
     if (i < L.cells) kp_scatter_cell(i, keys, boxes, node_of, nodes, dec, child, S, nkeys, nboxes, nnode_of);
 }
 
@@ -396,13 +441,15 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     L.deep = p->halt == ESS_HALT_DEEP;
     L.mls3 = (uint64_t)p->mls * p->mls * p->mls;
 
-    /* the chunked kernels' blocks: a few per SM, fewer where the cells
-     * would not fill a tile each */
+    /* the chunked kernels' blocks: a few per SM, fewer on small volumes:
+     * a part per tile of cells, or per 32 cells if that is more (choose
+     * takes a node a warp, and a deep level holds up to a node a cell) */
     int sms = 0;
     ESS_CU(err, cudaDeviceGetAttribute(&sms, cudaDevAttrMultiProcessorCount, c->device),
            "cudaDeviceGetAttribute(multiprocessors of device %d)", c->device);
     const uint64_t tiles = (n + KP_TILE - 1) / KP_TILE, most = (uint64_t)(sms > 0 ? sms : 1) * KP_PARTS_PER_SM;
-    const uint32_t parts = (uint32_t)(tiles < 1 ? 1 : tiles < most ? tiles : most);
+    const uint64_t want = tiles > (n + 31) / 32 ? tiles : (n + 31) / 32;
+    const uint32_t parts = (uint32_t)(want < 1 ? 1 : want < most ? want : most);
     char what[160];
     snprintf(what, sizeof what, "the parallel builder's per-cell arrays (%llu cells)", (unsigned long long)n);
     ess_status st = kd_reserve(c, &K->d_work, &K->work_cap, kp_carve_work(NULL, n, parts, NULL), what, err);
@@ -441,7 +488,7 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     root.parent = UINT32_MAX;
     root.depth = 1;
     root.halts = ess_kd_halts(L.root_vol, 1, L.deep, L.root_vol);
-    const kp_head root_head = {1u, (uint32_t)n, 0u, 0u};
+    const kp_head root_head = {1u, (uint32_t)n, 0u, 0u, (uint32_t)kp_big(root, N), 0u};
     ESS_CU(err, ess_cuda_copy(c, K->d_lvl[0], &root, sizeof root, cudaMemcpyHostToDevice), "cudaMemcpyAsync(cuda kd root)");
     ESS_CU(err, cudaMemsetAsync(W.heads, 0, sizeof(kp_head) * KP_HEADS, c->stream), "cudaMemsetAsync(cuda kd headers)");
     ESS_CU(err, ess_cuda_copy(c, &W.heads[1], &root_head, sizeof root_head, cudaMemcpyHostToDevice),
@@ -513,7 +560,8 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
         for (int k = 0; k < KP_BATCH; k++) {
             const kp_head &a = hh[k], &b = hh[k + 1];
             if (b.fail || b.count > 2 * a.count || b.count > bound[k + 1] || b.cells > a.cells ||
-                (b.count == 0) != (b.cells == 0) || b.base != a.base + a.count || (uint64_t)b.base + b.count > out_nodes)
+                (b.count == 0) != (b.cells == 0) || b.base != a.base + a.count || (uint64_t)b.base + b.count > out_nodes ||
+                b.big > b.count)
                 return ess_fail(err, ESS_E_INTERNAL,
                                 "cuda kd parallel: level %d of %u nodes and %u cells gave %u and %u%s", level + k,
                                 a.count, a.cells, b.count, b.cells, b.fail ? " (arrays too small)" : "");

@@ -509,6 +509,10 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     uint32_t count = 1, cells = (uint32_t)n, base = 0;
     int nb = 0, cc = K->cur, cn = 0;   /* node records d_lvl[nb]; cells keys[cc]/boxes[cc], node_of[cn] */
     int level = 1;
+    /* once a level has no big node, no later one has (a small node's
+     * children are small), and their reduces would return at once: the
+     * batches after that launch none */
+    bool big = true;
     while (count) {
         if (level > ESS_HIERARCHY_MAX_HEIGHT)
             return ess_fail(err, ESS_E_INTERNAL, "cuda kd parallel: still %u nodes at level %d", count, level);
@@ -534,8 +538,10 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
             const uint32_t *boxes = K->boxes[cc];
             const uint32_t *node_of = W.node_of[cn];
             L.next_cap = bound[k + 1];
-            kp_reduce_kernel<<<rblocks, KP_THREADS, 0, c->stream>>>(keys, boxes, node_of, h, nodes, slots, N);
-            ESS_CU_LAUNCH(err, "cuda kd parallel reduce kernel");
+            if (big) {
+                kp_reduce_kernel<<<rblocks, KP_THREADS, 0, c->stream>>>(keys, boxes, node_of, h, nodes, slots, N);
+                ESS_CU_LAUNCH(err, "cuda kd parallel reduce kernel");
+            }
             kp_choose_kernel<<<parts, KP_THREADS, 0, c->stream>>>(nodes, h, keys, boxes, slots, N, dec, W.node_part,
                                                                   parts);
             ESS_CU_LAUNCH(err, "cuda kd parallel choose kernel");
@@ -568,6 +574,7 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
         }
         count = hh[KP_BATCH].count;
         cells = hh[KP_BATCH].cells;
+        big = hh[KP_BATCH].big != 0;
         base = hh[KP_BATCH].base;
         level += KP_BATCH;
     }

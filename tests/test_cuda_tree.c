@@ -313,6 +313,8 @@ static const structure structures[] = {
     {"lbvh omp", {.kind = ESS_STRUCT_LBVH, .cell = 16, .halt = ESS_HALT_DEEP, .plane_step = 1, .brick = 8, .bins = 4}, 0},
     {"hybrid c4", {.kind = ESS_STRUCT_HYBRID, .cell = 4, .halt = ESS_HALT_SHALLOW, .plane_step = 1, .brick = 8, .bins = 4}, 0},
     {"hybrid c8", {.kind = ESS_STRUCT_HYBRID, .cell = 8, .halt = ESS_HALT_SHALLOW, .plane_step = 1, .brick = 8, .bins = 4}, 0},
+    /* more leaves than the span walk takes: the lane walk instead */
+    {"hybrid deep", {.kind = ESS_STRUCT_HYBRID, .cell = 8, .halt = ESS_HALT_DEEP, .plane_step = 1, .brick = 8, .bins = 4}, 0},
 };
 #define NSTRUCTS (sizeof structures / sizeof structures[0])
 
@@ -427,7 +429,9 @@ static void test_tree_images(void **state)
 /* ---- every way of walking a tree takes the same samples --------------------- */
 
 /* ESSBENCH_CUDA_TREE only changes how the lanes of a warp walk the tree
- * (each on its own, or the warp's rays together), never which samples a ray takes or in which order: the image
+ * (each on its own, the warp's rays together, or for hybrids the leaves
+ * first and then their cells in one loop), never which samples a ray
+ * takes or in which order: the image
  * and the sample count of every mode equal the lane mode's bit for bit,
  * for trees, LBVHs and hybrids, both filters. Case 1's 16x16 views put
  * rays on integer planes, where the warp walk must hand over to the lanes
@@ -436,9 +440,10 @@ static void test_tree_modes(void **state)
 {
     (void)state;
     const ess_backend_v1 *gpu = cuda_or_skip(), *cpu = omp();
-    static const char *const modes[] = {"lane", "warp", NULL}; /* NULL: unset, the default */
+    static const char *const modes[] = {"lane", "warp", "spans", NULL}; /* NULL: unset, the default */
     const size_t nb = sizeof modes / sizeof modes[0];
     const size_t cases[] = {0, 1, 3};
+    int hybrid_sizes[2] = {0, 0};
     for (size_t ci = 0; ci < sizeof cases / sizeof cases[0]; ci++) {
         const size_t c = cases[ci];
         void *buf = make_voxels(image_cases[c].dims, image_cases[c].type, image_cases[c].pat, 1800 + c);
@@ -450,6 +455,9 @@ static void test_tree_modes(void **state)
         for (size_t s = 0; s < NSTRUCTS; s++) {
             ess_accel acc;
             build_ok(structures[s].on_gpu ? gpu : cpu, structures[s].on_gpu ? gb : cc, &structures[s].bp, &acc, NULL);
+            /* the span walk takes trees of at most 63 nodes (ESS_CUDA_SPANS
+             * in src/backend_cuda/render.cuh); both sides are covered */
+            if (acc.kind == ESS_STRUCT_HYBRID) hybrid_sizes[acc.tree.count > 63] = 1;
             for (int f = 0; f < 2; f++) {
                 float *ref[NVIEWS] = {0};
                 uint64_t ref_samples[NVIEWS] = {0};
@@ -490,6 +498,7 @@ static void test_tree_modes(void **state)
         ess_volume_close(&vol);
         free(buf);
     }
+    assert_true(hybrid_sizes[0] && hybrid_sizes[1]);
 }
 
 /* ---- a tree deeper than the small stack ----------------------------------- */

@@ -96,7 +96,11 @@ static ess_status cuda_create(const ess_backend_config *cfg, void **ctx, ess_dev
     c->render_block = blk && strcmp(blk, "256") == 0 ? 256u : 128u;
     c->smem_tf = stf && strcmp(stf, "1") == 0;
     const char *tm = getenv("ESSBENCH_CUDA_TREE");
-    c->tree_mode = tm && strcmp(tm, "lane") == 0 ? TREE_LANE : tm && strcmp(tm, "warp") == 0 ? TREE_WARP : TREE_AUTO;
+    c->tree_mode = !tm                        ? TREE_AUTO
+                   : strcmp(tm, "lane") == 0  ? TREE_LANE
+                   : strcmp(tm, "warp") == 0  ? TREE_WARP
+                   : strcmp(tm, "spans") == 0 ? TREE_SPANS
+                                              : TREE_AUTO;
     const char *pk = getenv("ESSBENCH_CUDA_PACKED");
     c->classify_packed = !(pk && strcmp(pk, "0") == 0);
     snprintf(c->device_name, sizeof c->device_name, "%s", info->name);

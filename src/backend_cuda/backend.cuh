@@ -33,8 +33,9 @@ static inline uint32_t ess_cuda_lin_pitch(uint64_t dx) { return (uint32_t)((dx +
 #define ESS_CUDA_RESERVE_BYTES ((size_t)512 << 20)
 
 /* How the lanes of a warp walk a tree (render.cu, tree.cuh;
- * ESSBENCH_CUDA_TREE = lane | warp; TREE_AUTO: per structure). */
-enum { TREE_AUTO, TREE_LANE, TREE_WARP };
+ * ESSBENCH_CUDA_TREE = lane | warp | spans (hybrids only); TREE_AUTO: per
+ * structure). */
+enum { TREE_AUTO, TREE_LANE, TREE_WARP, TREE_SPANS };
 
 typedef struct ess_cuda_grid {
     uint32_t cell;            /* 0: no grid */
@@ -117,7 +118,7 @@ typedef struct ess_cuda_ctx {
     int will_render;           /* 0: build only, so no texture array (linear copy only) */
     unsigned render_block;     /* threads per render block: 128 or 256 */
     int smem_tf;               /* TF alpha pairs in shared memory where they fit */
-    int tree_mode;             /* TREE_AUTO, TREE_LANE or TREE_WARP */
+    int tree_mode;             /* TREE_AUTO, TREE_LANE, TREE_WARP or TREE_SPANS */
     int classify_packed;       /* uint8: the four-voxels-per-thread kernel */
     char device_name[256];
     size_t total_mem;

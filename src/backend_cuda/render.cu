@@ -44,8 +44,14 @@ struct render_args {
  * its own (TREE_LANE) or the warp's rays together (TREE_WARP). */
 enum { TRAV_NAIVE, TRAV_GRID, TRAV_TREE, TRAV_HYBRID };
 
+/* Blocks of RD_MAX_THREADS an SM must hold: 4 caps a thread at 64
+ * registers; the hybrid's span walk at 5 (48 registers, a few bytes of
+ * spills) keeps the grid kernel's occupancy, which its loop otherwise
+ * misses by 11 registers. */
+template <int TRAV, int MODE> constexpr int rd_min_blocks() { return TRAV == TRAV_HYBRID && MODE == TREE_SPANS ? 5 : 4; }
+
 template <class S, int TRAV, int STACK, int MODE, bool SMEM_TF>
-__global__ void __launch_bounds__(RD_MAX_THREADS, 4) render_kernel(S sample, render_args a)
+__global__ void __launch_bounds__(RD_MAX_THREADS, rd_min_blocks<TRAV, MODE>()) render_kernel(S sample, render_args a)
 {
     extern __shared__ float2 tf_pairs[];
     const int lane = threadIdx.x & 31, warp = threadIdx.x >> 5;
@@ -81,6 +87,21 @@ __global__ void __launch_bounds__(RD_MAX_THREADS, 4) render_kernel(S sample, ren
     if constexpr ((TRAV == TRAV_TREE || TRAV == TRAV_HYBRID) && MODE == TREE_WARP) {
         /* every lane of the warp takes part */
         ess_cuda_trace_tree_warp<STACK>(a.nodes, r, live, t0, t1, a.m.dt, leaf);
+    } else if constexpr (TRAV == TRAV_HYBRID && MODE == TREE_SPANS) {
+        /* the lane walk's leaves first, as spans (launch_mode: at most
+         * ESS_CUDA_SPANS leaves in the tree), then their cells in one loop */
+        if (live) {
+            ess_cuda_span spans[ESS_CUDA_SPANS + 1];
+            int count = 0;
+            auto collect = [&](float ta, float tb, float eps, int32_t k0, int32_t k1) -> int {
+                const float ea = __fsub_rn(ta, eps), eb = __fadd_rn(tb, eps);
+                spans[count++] = ess_cuda_span{ea > t0 ? ea : t0, eb < t1 ? eb : t1, k0, k1};
+                return 0;
+            };
+            ess_cuda_trace_tree<STACK>(a.nodes, r, t0, t1, a.m.dt, collect);
+            spans[count].k_lo = -1;
+            if (count) ess_cuda_walk_spans(sample, tf, a.m, a.g, r, t0, spans, acc, n);
+        }
     } else if (live) {
         if constexpr (TRAV == TRAV_GRID)
             ess_cuda_march_grid(sample, tf, a.m, a.g, r, t0, t1, acc, n);
@@ -115,9 +136,16 @@ static void launch_trav(ess_cuda_ctx *c, const S &s, const render_args &a)
 template <class S, int TRAV, int STACK>
 static void launch_mode(ess_cuda_ctx *c, const S &s, const render_args &a)
 {
-    const int mode = c->tree_mode != TREE_AUTO ? c->tree_mode : TRAV == TRAV_HYBRID ? TREE_LANE : TREE_WARP;
+    int mode = c->tree_mode != TREE_AUTO ? c->tree_mode : TRAV == TRAV_HYBRID ? TREE_SPANS : TREE_WARP;
+    /* spans: hybrids whose every leaf fits the span buffer; trees keep
+     * their default */
+    if (mode == TREE_SPANS && (TRAV != TRAV_HYBRID || c->use_node_count > 2u * ESS_CUDA_SPANS - 1u))
+        mode = TRAV == TRAV_HYBRID ? TREE_LANE : TREE_WARP;
     if (mode == TREE_LANE) launch_trav<S, TRAV, STACK, TREE_LANE>(c, s, a);
-    else launch_trav<S, TRAV, STACK, TREE_WARP>(c, s, a);
+    else if constexpr (TRAV == TRAV_HYBRID && STACK == 64) {
+        if (mode == TREE_SPANS) launch_trav<S, TRAV, STACK, TREE_SPANS>(c, s, a);
+        else launch_trav<S, TRAV, STACK, TREE_WARP>(c, s, a);
+    } else launch_trav<S, TRAV, STACK, TREE_WARP>(c, s, a);
 }
 
 template <class S, int TRAV>

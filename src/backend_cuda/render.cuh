@@ -154,6 +154,47 @@ __device__ __forceinline__ void ess_cuda_dda_advance(ess_cuda_dda_axis &x, float
     x.tnext = ess_cuda_dda_plane(x, C);
 }
 
+/* One step of a walk through the cells (the OpenMP backend's walk_cells,
+ * step for step): the current cell's segment [ta, tb), tb = min(next
+ * plane, t_to) and never below ta, so that neighbours share their
+ * boundaries; a visible cell takes the samples [first(ta), first(tb)) of
+ * the lattice from t_enter, further limited to [k_lo, k_hi). Then on to
+ * the next cell, unless the walk reached t_to (*done). The segments tile
+ * the samples of the walk, so skipping only drops samples of cells whose
+ * whole halo range has alpha 0, and CPU and GPU take the same samples. The
+ * three axes are separate variables: an array indexed by the chosen axis
+ * would live in local memory. Returns 1 when the ray terminated. */
+template <class S, class TF>
+__device__ __forceinline__ int ess_cuda_cell_step(const S &sample, const TF &tf, const ess_cuda_march &m,
+                                                  const ess_cuda_grid_view &g, const ess_ray &r, float t_enter,
+                                                  ess_cuda_dda_axis &X, ess_cuda_dda_axis &Y, ess_cuda_dda_axis &Z,
+                                                  float &ta, float t_to, int32_t k_lo, int32_t k_hi,
+                                                  ess_cuda_acc &acc, uint32_t &n, bool &done)
+{
+    const float C = g.cell;
+    /* The OpenMP backend's choice, ties included. */
+    int ax = X.tnext < Y.tnext ? (X.tnext < Z.tnext ? 0 : 2) : (Y.tnext < Z.tnext ? 1 : 2);
+    float tn = ax == 0 ? X.tnext : (ax == 1 ? Y.tnext : Z.tnext);
+    float tb = tn < t_to ? tn : t_to;
+    if (tb < ta) tb = ta;
+    /* Lattice indices only where samples are taken: first() is a pure
+     * function of the boundary, so skipped cells need no division. */
+    if (__ldg(g.visible + ((size_t)Z.cell * (size_t)g.cells[1] + (size_t)Y.cell) * (size_t)g.cells[0] +
+              (size_t)X.cell)) {
+        int32_t k0 = ess_lattice_first(ta, t_enter, m.dt), k1 = ess_lattice_first(tb, t_enter, m.dt);
+        k0 = k0 < k_lo ? k_lo : k0;
+        k1 = k1 > k_hi ? k_hi : k1;
+        if (k1 > k0 && ess_cuda_march_range(sample, tf, m, r, t_enter, k0, k1, acc, n)) return 1;
+    }
+    done = tb >= t_to;
+    if (done) return 0;
+    ta = tb;
+    if (ax == 0) ess_cuda_dda_advance(X, C);
+    else if (ax == 1) ess_cuda_dda_advance(Y, C);
+    else ess_cuda_dda_advance(Z, C);
+    return 0;
+}
+
 /* The OpenMP backend's walk_cells, step for step: the ray from t_from to
  * t_to is cut at the cell planes into segments [ta, tb) whose boundaries
  * neighbours share (tb = min(plane, t_to), never below ta); visible cells
@@ -195,6 +236,48 @@ __device__ __forceinline__ int ess_cuda_walk_cells(const S &sample, const TF &tf
         if (ax == 0) ess_cuda_dda_advance(X, C);
         else if (ax == 1) ess_cuda_dda_advance(Y, C);
         else ess_cuda_dda_advance(Z, C);
+    }
+}
+
+/* A hybrid leaf's part of a ray: the walk from `from` to `to`, samples
+ * [k_lo, k_hi). */
+struct ess_cuda_span {
+    float from, to;
+    int32_t k_lo, k_hi;
+};
+
+/* The most leaves the span walk takes (render.cu uses it for trees of at
+ * most 2 * ESS_CUDA_SPANS - 1 nodes: a traversal reaches each leaf once). */
+#define ESS_CUDA_SPANS 32
+
+/* The walks of spans[0..count) (count >= 1) one after another, as one loop
+ * through the cells that starts afresh at each span: the samples of a
+ * walk_cells per span, but a lane that finishes its span goes on to the
+ * next one in the same iteration, rather than waiting at the end of a
+ * nested loop for the warp's other lanes to finish theirs. Returns 1 when
+ * the ray terminated. */
+template <class S, class TF>
+__device__ __forceinline__ int ess_cuda_walk_spans(const S &sample, const TF &tf, const ess_cuda_march &m,
+                                                   const ess_cuda_grid_view &g, const ess_ray &r, float t_enter,
+                                                   const ess_cuda_span *spans, ess_cuda_acc &acc, uint32_t &n)
+{
+    const float C = g.cell;
+    ess_cuda_span s = *spans;
+    ess_cuda_dda_axis X = ess_cuda_dda_init(r.o[0], r.d[0], s.from, C, g.cells[0]);
+    ess_cuda_dda_axis Y = ess_cuda_dda_init(r.o[1], r.d[1], s.from, C, g.cells[1]);
+    ess_cuda_dda_axis Z = ess_cuda_dda_init(r.o[2], r.d[2], s.from, C, g.cells[2]);
+    float ta = s.from;
+    for (;;) {
+        bool done = false;
+        if (ess_cuda_cell_step(sample, tf, m, g, r, t_enter, X, Y, Z, ta, s.to, s.k_lo, INT32_MAX, acc, n, done))
+            return 1;
+        if (!done) continue;
+        s = *++spans;
+        if (s.k_lo < 0) return 0;
+        X = ess_cuda_dda_init(r.o[0], r.d[0], s.from, C, g.cells[0]);
+        Y = ess_cuda_dda_init(r.o[1], r.d[1], s.from, C, g.cells[1]);
+        Z = ess_cuda_dda_init(r.o[2], r.d[2], s.from, C, g.cells[2]);
+        ta = s.from;
     }
 }
 

@@ -16,8 +16,9 @@
  * 256 threads per block, ESSBENCH_CUDA_SMEM_TF = 0 | 1 (TF alpha pairs in
  * shared memory when the table has at most ESS_TF_SHARED_MAX_ENTRIES: a
  * 4096-entry table takes 32 KB a block, which costs occupancy and L1),
- * ESSBENCH_CUDA_TREE = lane | warp (tree.cuh; default: warp for k-d trees
- * and LBVHs, lane for hybrids). */
+ * ESSBENCH_CUDA_TREE = lane | warp | spans (tree.cuh, render.cuh; default:
+ * warp for k-d trees and LBVHs, spans for hybrids of at most
+ * 2 * ESS_CUDA_SPANS - 1 nodes, lane for larger ones). */
 #include <stdlib.h>
 #include <string.h>
 
@@ -129,10 +130,13 @@ static void launch_trav(ess_cuda_ctx *c, const S &s, const render_args &a)
     else render_kernel<S, TRAV, STACK, MODE, false><<<blocks, threads, 0, c->stream>>>(s, a);
 }
 
-/* The warp walk for k-d trees and LBVHs; lane by lane for the hybrid,
- * whose few large leaves each hold a long walk through the cells, which in
- * a warp walk only the lanes inside the leaf would take while the others
- * wait (bench/RESULTS.md: 3x slower). ESSBENCH_CUDA_TREE overrides. */
+/* The warp walk for k-d trees and LBVHs. Not for the hybrid, whose few
+ * large leaves each hold a long walk through the cells, which in a warp
+ * walk only the lanes inside the leaf would take while the others wait
+ * (bench/RESULTS.md: 3x slower); its span walk instead (all of a ray's
+ * leaves first, then their cells in one loop: 1.08x the lane walk's fps on
+ * N-body 1024^3, H100), or the lane walk where the tree has more leaves
+ * than the span buffer holds. ESSBENCH_CUDA_TREE overrides. */
 template <class S, int TRAV, int STACK>
 static void launch_mode(ess_cuda_ctx *c, const S &s, const render_args &a)
 {

@@ -146,6 +146,7 @@ static void launch_mode(ess_cuda_ctx *c, const S &s, const render_args &a)
     if (mode == TREE_SPANS && (TRAV != TRAV_HYBRID || c->use_node_count > 2u * ESS_CUDA_SPANS - 1u))
         mode = TRAV == TRAV_HYBRID ? TREE_LANE : TREE_WARP;
     if (mode == TREE_LANE) launch_trav<S, TRAV, STACK, TREE_LANE>(c, s, a);
+    /* (a tree of at most 63 nodes is at most 32 high: the 64-entry stack) */
     else if constexpr (TRAV == TRAV_HYBRID && STACK == 64) {
         if (mode == TREE_SPANS) launch_trav<S, TRAV, STACK, TREE_SPANS>(c, s, a);
         else launch_trav<S, TRAV, STACK, TREE_WARP>(c, s, a);

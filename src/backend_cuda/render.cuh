@@ -240,7 +240,11 @@ __device__ __forceinline__ int ess_cuda_walk_cells(const S &sample, const TF &tf
 }
 
 /* A hybrid leaf's part of a ray: the walk from `from` to `to`, samples
- * [k_lo, k_hi). */
+ * [k_lo, k_hi); k_lo < 0 marks the end of a ray's spans. The walk needs no
+ * clamp at k_hi: k_hi = first(to) (the leaf's first(tb + eps) capped at
+ * first(t1), and first() is monotone), and no segment of the walk ends
+ * beyond `to`, so none takes a sample at or past k_hi. The field is kept
+ * for what a span is, not read. */
 struct ess_cuda_span {
     float from, to;
     int32_t k_lo, k_hi;
@@ -250,12 +254,12 @@ struct ess_cuda_span {
  * most 2 * ESS_CUDA_SPANS - 1 nodes: a traversal reaches each leaf once). */
 #define ESS_CUDA_SPANS 32
 
-/* The walks of spans[0..count) (count >= 1) one after another, as one loop
- * through the cells that starts afresh at each span: the samples of a
- * walk_cells per span, but a lane that finishes its span goes on to the
- * next one in the same iteration, rather than waiting at the end of a
- * nested loop for the warp's other lanes to finish theirs. Returns 1 when
- * the ray terminated. */
+/* The walks of the spans before the end mark (at least one) one after
+ * another, as one loop through the cells that starts afresh at each span:
+ * the samples of a walk_cells per span, but a lane that finishes its span
+ * goes on to the next one in the same iteration, rather than waiting at
+ * the end of a nested loop for the warp's other lanes to finish theirs.
+ * Returns 1 when the ray terminated. */
 template <class S, class TF>
 __device__ __forceinline__ int ess_cuda_walk_spans(const S &sample, const TF &tf, const ess_cuda_march &m,
                                                    const ess_cuda_grid_view &g, const ess_ray &r, float t_enter,

@@ -380,8 +380,6 @@ static ess_status kp_level_array(ess_cuda_ctx *c, void **p, size_t *cap, size_t 
     return kd_reserve(c, p, cap, want > dbl ? want : dbl, what, err);
 }
 
-/* The arrays of levels that hold at most cap nodes (cap <= n); the node
- * records of the current level, d_lvl[cur] (keep of them), are kept. */
 /* The bytes of the level arrays for levels of at most cap nodes
  * (kp_level_arrays allocates them). */
 static size_t kp_level_bytes(uint32_t cap, int N)
@@ -389,6 +387,9 @@ static size_t kp_level_bytes(uint32_t cap, int N)
     return (size_t)cap * (sizeof(ess_kd_choice) + 2 * sizeof(kp_node)) + ((size_t)cap + 1) * sizeof(uint32_t) +
            kp_slot_boxes(cap, N) * sizeof(ess_kd_box);
 }
+
+/* The arrays of levels that hold at most cap nodes (cap <= n); the node
+ * records of the current level, d_lvl[cur] (keep of them), are kept. */
 
 static ess_status kp_level_arrays(ess_cuda_ctx *c, uint32_t cap, int N, int cur, uint32_t keep, ess_error *err)
 {

@@ -204,7 +204,10 @@ __device__ __forceinline__ int ess_cuda_cell_step(const S &sample, const TF &tf,
  * skipping only drops samples of cells whose whole halo range has alpha 0,
  * and CPU and GPU take the same samples. The three axes are separate
  * variables: an array indexed by the chosen axis would live in local
- * memory. Returns 1 when the ray terminated. */
+ * memory. Returns 1 when the ray terminated. Its loop body is
+ * ess_cuda_cell_step's, written out: through that function nvcc gives the
+ * grid kernel other code and the lane walk's hybrid 57 registers instead of
+ * 55 (one occupancy step down), and neither was measured that way. */
 template <class S, class TF>
 __device__ __forceinline__ int ess_cuda_walk_cells(const S &sample, const TF &tf, const ess_cuda_march &m,
                                                    const ess_cuda_grid_view &g, const ess_ray &r, float t_enter,

@@ -22,7 +22,14 @@
  * warp: node steps and sample steps of both, and per ray the mean samples.
  * Exit status 1 if a ray takes different samples in the two walks or two
  * siblings hit by one ray are separated by no plane the view's direction
- * crosses (the warp walk would then hand over to the lanes). */
+ * crosses (the warp walk would then hand over to the lanes).
+ *
+ * For hybrids (a kd-shallow dump) it also prints what the span walk of
+ * render.cu sees: the leaves with samples a ray meets (each a restart of
+ * the walk through the cells), how many of them begin at the sample where
+ * the one before ended (a span that could go on without a restart), and
+ * the lattice steps a ray skips between leaves: the empty space the tree
+ * saves the walk through the cells (about steps * STEP / CELL cells). */
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -40,13 +47,20 @@ static node *nodes;
 #define MAX_STEPS 200000
 #define STACK 512
 
+/* Leaves with samples (spans), those beginning where the one before ended
+ * (joins), and the lattice steps between a ray's leaves (gap_steps). */
+typedef struct span_stats {
+    long spans, joins, gap_steps;
+} span_stats;
+
 /* One ray's lane walk: log[i] = samples of the leaf reached at iteration i
  * (0: an inner node or a leaf without new samples). Returns the iterations;
- * *samples: the ray's total. The traversal of tree.cuh's ess_cuda_tree_lane. */
-static int lane_walk(const ess_ray *r, float t0, float t1, float dt, int *log, long *samples)
+ * *samples: the ray's total; its spans added to *sp_st. The traversal of
+ * tree.cuh's ess_cuda_tree_lane. */
+static int lane_walk(const ess_ray *r, float t0, float t1, float dt, int *log, long *samples, span_stats *sp_st)
 {
     const float eps = 1e-4f * dt;
-    int32_t cursor = 0, k_end = ess_lattice_first(t1, t0, dt);
+    int32_t cursor = 0, k_end = ess_lattice_first(t1, t0, dt), last_end = -1;
     uint32_t stack[STACK];
     int sp = 0, n = 0;
     float ta, tb;
@@ -63,6 +77,12 @@ static int lane_walk(const ess_ray *r, float t0, float t1, float dt, int *log, l
             if (k1 > k_end) k1 = k_end;
             log[n++] = k1 > k0 ? k1 - k0 : 0;
             if (k1 > k0) {
+                sp_st->spans++;
+                if (last_end >= 0) {
+                    sp_st->joins += k0 == last_end;
+                    sp_st->gap_steps += k0 - last_end;
+                }
+                last_end = k1;
                 cursor = k1;
                 *samples += k1 - k0;
             }
@@ -252,6 +272,7 @@ int main(int argc, char **argv)
     static int logs[32][MAX_STEPS];
     long lane_steps = 0, lane_sample_steps = 0, warp_steps = 0, warp_sample_steps = 0, rays = 0, ray_samples = 0;
     long mismatches = 0, handed_over = 0, warps = 0;
+    span_stats sp_st = {0, 0, 0};
     for (uint32_t ty = 0; ty + 4 <= size; ty += 4)
         for (uint32_t tx = 0; tx + 8 <= size; tx += 8) {
             ess_ray r[32];
@@ -262,7 +283,7 @@ int main(int argc, char **argv)
             for (int l = 0; l < 32; l++) {
                 r[l] = ess_camera_ray(&cam, tx + (uint32_t)(l & 7), ty + (uint32_t)(l >> 3));
                 live[l] = ess_ray_box(&r[l], lo, cam.dims, &t0[l], &t1[l]);
-                n[l] = live[l] ? lane_walk(&r[l], t0[l], t1[l], dt, logs[l], &lane_samples[l]) : 0;
+                n[l] = live[l] ? lane_walk(&r[l], t0[l], t1[l], dt, logs[l], &lane_samples[l], &sp_st) : 0;
                 rays += live[l];
                 ray_samples += live[l] ? lane_samples[l] : 0;
                 if (n[l] > longest) longest = n[l];
@@ -291,5 +312,10 @@ int main(int argc, char **argv)
            warps ? (double)warp_steps / (double)warps : 0.0, warps ? (double)warp_sample_steps / (double)warps : 0.0,
            warps, handed_over);
     printf("rays whose samples differ between the walks: %ld\n", mismatches);
+    if (rays)
+        printf("hybrid span walk: %.2f leaves with samples a ray, %.2f of them beginning where the one before ended; "
+               "%.2f lattice steps a ray between leaves\n",
+               (double)sp_st.spans / (double)rays, (double)sp_st.joins / (double)rays,
+               (double)sp_st.gap_steps / (double)rays);
     return mismatches || handed_over ? 1 : 0;
 }

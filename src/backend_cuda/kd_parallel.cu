@@ -390,7 +390,6 @@ static size_t kp_level_bytes(uint32_t cap, int N)
 
 /* The arrays of levels that hold at most cap nodes (cap <= n); the node
  * records of the current level, d_lvl[cur] (keep of them), are kept. */
-
 static ess_status kp_level_arrays(ess_cuda_ctx *c, uint32_t cap, int N, int cur, uint32_t keep, ess_error *err)
 {
     ess_cuda_kd *K = &c->kd;

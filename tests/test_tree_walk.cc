@@ -16,7 +16,13 @@
  * over random volumes; the rays are orthographic
  * bundles of 8x4 neighbours, oblique and axis-parallel, some on integer
  * planes, some terminating early (a leaf's march reports the end of the
- * ray, as at early ray termination). */
+ * ray, as at early ray termination).
+ *
+ * The hybrid's span walk (src/backend_cuda/render.cuh, compiled the same
+ * way with a sampler that logs its positions) must sample exactly the
+ * positions, in the same order, and composite the same colour as the lane
+ * walk that runs walk_cells in each leaf, over random grids of visible
+ * cells, as render.cu's two hybrid paths do. */
 #include <barrier>
 #include <cmath>
 #include <cstdint>
@@ -70,6 +76,29 @@ static unsigned __ballot_sync(unsigned, bool v)
 static bool __any_sync(unsigned mask, bool v) { return __ballot_sync(mask, v) != 0; }
 
 #include "../src/backend_cuda/tree.cuh"
+
+/* ---- stand-ins for what render.cuh's walks take from CUDA and sample.cuh --- */
+
+#include <climits>
+#include "essbench/classify.h"
+#define ESSBENCH_CUDA_SAMPLE_CUH   /* not the samplers: the test brings its own */
+struct float3 {
+    float x, y, z;
+};
+struct float4 {
+    float x, y, z, w;
+};
+static inline unsigned char __ldg(const unsigned char *p) { return *p; }
+static inline float __int_as_float(int i)
+{
+    float f;
+    std::memcpy(&f, &i, sizeof f);
+    return f;
+}
+struct ess_tf_sample {
+    float alpha;
+};
+#include "../src/backend_cuda/render.cuh"
 
 /* ---- random trees and rays -------------------------------------------------- */
 
@@ -267,10 +296,112 @@ static void test_warp_walk_takes_the_lane_walks_samples(void **state)
     assert_true(with_samples > rays / 4);
 }
 
+/* ---- the hybrid's span walk (render.cuh) ------------------------------------ */
+
+/* A sampler that logs the lattice positions it is asked for, and a TF
+ * whose opacity makes some rays terminate inside their leaves. */
+struct logging_sampler {
+    std::vector<float> *log;
+    float operator()(float x, float y, float z) const
+    {
+        log->push_back(x);
+        log->push_back(y);
+        log->push_back(z);
+        return x + y + z;
+    }
+};
+struct opacity_tf {
+    float alpha_of;
+    ess_tf_sample alpha(float v) const { return ess_tf_sample{v > alpha_of ? 0.2f : 0.0f}; }
+    float3 rgb(const ess_tf_sample &) const { return float3{1.0f, 0.5f, 0.25f}; }
+};
+
+/* render.cu's hybrid, both ways: the lane walk with walk_cells per leaf, and
+ * the span walk (leaves collected, then walk_spans); the same positions
+ * sampled, in the same order, and the same colour. */
+static void test_span_walk_takes_the_lane_walks_samples(void **state)
+{
+    (void)state;
+    std::mt19937 rng(5151);
+    long rays = 0, multi = 0, sampled = 0;
+    for (int t = 0; t < 24; t++) {
+        const int32_t dims[3] = {8 + (int32_t)(rng() % 40), 8 + (int32_t)(rng() % 40), 8 + (int32_t)(rng() % 40)};
+        float dims_f[3] = {(float)dims[0], (float)dims[1], (float)dims[2]};
+        /* small trees: the span walk takes at most ESS_CUDA_SPANS leaves */
+        ess_hierarchy h = random_tree(dims, rng, 2000 + (int64_t)(rng() % 6000));
+        if (h.count > 2 * ESS_CUDA_SPANS - 1) {
+            ess_hierarchy_free(&h);
+            continue;
+        }
+        const int cell = 2 + (int)(rng() % 7);
+        ess_cuda_grid_view g;
+        g.cell = (float)cell;
+        std::vector<unsigned char> vis;
+        size_t all = 1;
+        for (int a = 0; a < 3; a++) {
+            g.cells[a] = (dims[a] + cell - 1) / cell;
+            all *= (size_t)g.cells[a];
+        }
+        for (size_t i = 0; i < all; i++) vis.push_back(rng() % 3 != 0);
+        g.visible = vis.data();
+        for (int b = 0; b < 400; b++) {
+            std::uniform_real_distribution<float> unit(-1.0f, 1.0f);
+            ess_ray r;
+            for (int k = 0; k < 3; k++) r.d[k] = unit(rng);
+            if (b % 4 == 1) r.d[rng() % 3] = 0.0f;
+            if (std::fabs(r.d[0]) + std::fabs(r.d[1]) + std::fabs(r.d[2]) < 1e-3f) r.d[0] = 1.0f;
+            for (int k = 0; k < 3; k++) r.o[k] = dims_f[k] * (0.5f + 0.4f * unit(rng)) - 100.0f * r.d[k];
+            const float lo[3] = {0.0f, 0.0f, 0.0f};
+            float t0, t1;
+            if (!ess_ray_box(&r, lo, dims_f, &t0, &t1)) continue;
+            ess_cuda_march m;
+            std::memset(&m, 0, sizeof m);
+            m.dt = (rng() % 2) ? 0.5f : 0.7f;
+            m.ert = b % 2 ? 2.0f : 0.9f;   /* every other ray may terminate early */
+            const opacity_tf tf{b % 3 == 0 ? 1e30f : 0.5f * (dims_f[0] + dims_f[1] + dims_f[2])};
+            std::vector<float> want, got;
+            ess_cuda_acc wa = {0, 0, 0, 0}, ga = {0, 0, 0, 0};
+            uint32_t wn = 0, gn = 0;
+            /* the lane walk, render.cu's leaf lambda */
+            const logging_sampler ws{&want}, gs{&got};
+            auto leaf = [&](float ta, float tb, float eps, int32_t k0, int32_t k1) -> int {
+                const float ea = ta - eps, eb = tb + eps;
+                return ess_cuda_walk_cells(ws, tf, m, g, r, t0, ea > t0 ? ea : t0, eb < t1 ? eb : t1, k0, k1, wa, wn);
+            };
+            ess_cuda_trace_tree<64>(h.nodes, r, t0, t1, m.dt, leaf);
+            /* the span walk, render.cu's collect lambda */
+            ess_cuda_span spans[ESS_CUDA_SPANS + 1];
+            int count = 0;
+            auto collect = [&](float ta, float tb, float eps, int32_t k0, int32_t k1) -> int {
+                const float ea = ta - eps, eb = tb + eps;
+                spans[count++] = ess_cuda_span{ea > t0 ? ea : t0, eb < t1 ? eb : t1, k0, k1};
+                return 0;
+            };
+            ess_cuda_trace_tree<64>(h.nodes, r, t0, t1, m.dt, collect);
+            spans[count].k_lo = -1;
+            if (count) ess_cuda_walk_spans(gs, tf, m, g, r, t0, spans, ga, gn);
+            rays++;
+            multi += count > 1;
+            sampled += !want.empty();
+            if (want != got || wn != gn || std::memcmp(&wa, &ga, sizeof wa) != 0) {
+                print_message("tree %d ray %d: %u samples by the lane walk, %u by the span walk (%d spans)\n", t, b,
+                              wn, gn, count);
+                fail();
+            }
+        }
+        ess_hierarchy_free(&h);
+    }
+    /* rays that met several leaves, and rays that took samples */
+    assert_true(multi > rays / 10);
+    assert_true(sampled > rays / 4);
+    printf("# %ld rays, %ld through more than one leaf, %ld with samples\n", rays, multi, sampled);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_warp_walk_takes_the_lane_walks_samples),
+        cmocka_unit_test(test_span_walk_takes_the_lane_walks_samples),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

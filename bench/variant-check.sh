@@ -1,0 +1,120 @@
+#!/usr/bin/env bash
+# bench/variant-check.sh OUTDIR PHASE: a GPU machine's check of a variant of
+# the code (a branch or a pending patch, bench/pending/) against this
+# checkout, for device calls short enough to make when GPUs are scarce. Not a
+# test: nothing here passes or fails on a time.
+#
+# Made here, before the call: scripts/carry-debs.sh (.carry/debs, .carry/bin)
+# and .carry/v/$VARIANT.tar, the variant's tree, e.g. for the pending patch
+#   git worktree add /tmp/pv HEAD && git -C /tmp/pv apply bench/pending/exp13.patch &&
+#   (cd /tmp/pv && tar -cf "$OLDPWD/.carry/v/exp13.tar" --exclude=.git .)
+# Then one call with carry [".carry"]: `bash bench/variant-check.sh $OUT PHASE`.
+#
+# PHASE test: both trees built side by side (scripts/device-check.sh), the
+#   variant's every unit-test binary with the GPU tests on, then this
+#   checkout's, then the data sets generated (out/bench-data).
+# PHASE bench (best as the next call, on the still warm machine: it builds
+#   only what a fresh one lacks): render A/B of grid and hybrid (bench/ab.sh,
+#   this checkout A, the variant B), then k-d builds on the GPU: LBVH and
+#   kd-mls32 of this checkout, kd-mls32 of the variant with programmatic
+#   dependent launch and without (ESSBENCH_CUDA_KD_NO_PDL=1), kd-shallow of
+#   both; per run a KD line with the device ms (the build's event-timed
+#   phases), split, nodes and the build's total_ms.
+# PHASE short / tiny: test and bench in one call for 9 / 6 minutes of device
+#   time (fewer tests, sets and repetitions).
+# Environment: VARIANT (exp13).
+set -uo pipefail
+OUT=${1:?usage: bench/variant-check.sh OUTDIR test|bench|short|tiny}
+PHASE=${2:-test}
+cd "$(dirname "$0")/.."
+VARIANT=${VARIANT:-exp13}
+T=/tmp/variant-check
+V=/tmp/variant/$VARIANT
+mkdir -p "$T" "$OUT"
+phase_of() {
+    awk -v k="$2" '/"phases_ms": *\{ *\}/ { exit } /"phases_ms": *\{/ { on = 1; next } on && /\}/ { exit }
+         on { l = $0; gsub(/[" ,]/, "", l); split(l, a, ":"); if (a[1] == k) { print a[2]; exit } }' "$1"
+}
+SETS="nbody256 nbody512 menger729 nbody1k" REPS=2 KREPS="1 2 3" AB_END=330 KD_END=560 TEST_END=280 ONLY=""
+case $PHASE in
+    test | bench) ;;
+    short) SETS="nbody256 nbody512 menger729" REPS=1 KREPS="1 2" AB_END=360 KD_END=470 TEST_END=230 ;;
+    tiny) SETS="nbody512 nbody256" REPS=1 KREPS="1 2" AB_END=290 KD_END=320 TEST_END=170
+          ONLY="test_cuda_tree test_hybrid test_cuda_kd" ;;
+    *) echo "variant-check: unknown phase '$PHASE'" >&2; exit 2 ;;
+esac
+
+# Both builds (the variant's in the background), unless already here.
+if ! [ -x $V/build/essbench ]; then
+    [ -f .carry/v/$VARIANT.tar ] || { echo "variant-check: no .carry/v/$VARIANT.tar" >&2; exit 2; }
+    mkdir -p $V/.carry
+    tar -xf .carry/v/$VARIANT.tar -C $V
+    cp -r .carry/debs .carry/bin $V/.carry/
+    (cd $V && TESTS=0 BENCH=0 timeout 250 scripts/device-check.sh $T/build-$VARIANT >$T/build-$VARIANT.txt 2>&1
+     echo "BUILD $VARIANT rc=$?" >>$T/build-$VARIANT.txt) &
+fi
+if ! [ -x build/essbench ] || [ $PHASE != bench ]; then
+    TESTS=0 BENCH=0 timeout 250 scripts/device-check.sh $T/main >$T/build-main.txt 2>&1
+    echo "BUILD main rc=$? at ${SECONDS}s"
+    tail -3 $T/build-main.txt
+    grep -E "H100|H200" $T/main/device.txt | head -2
+    cp $T/main/device.txt "$OUT/device.txt"
+fi
+wait
+tail -2 $T/build-$VARIANT.txt 2>/dev/null
+
+# Tests: the variant's first (it is what may land), then this checkout's.
+if [ $PHASE != bench ]; then
+    (cd $V && TEST_ONLY="$ONLY" TESTS=cuda BENCH=0 TEST_TIMEOUT=150 timeout $TEST_END \
+        scripts/device-check.sh $T/t-$VARIANT >$T/check-$VARIANT.txt 2>&1
+     echo "CHECK $VARIANT rc=$?" >>$T/check-$VARIANT.txt)
+    echo "== $VARIANT at ${SECONDS}s"
+    tail -45 $T/check-$VARIANT.txt
+    cp $T/t-$VARIANT/tests.log "$OUT/$VARIANT-tests.log" 2>/dev/null
+fi
+if [ $PHASE = test ]; then
+    TESTS=cuda BENCH=0 TEST_TIMEOUT=150 timeout $((520 - SECONDS)) scripts/device-check.sh $T/main >$T/check-main.txt 2>&1
+    echo "CHECK main rc=$? at ${SECONDS}s"
+    tail -30 $T/check-main.txt
+    cp $T/main/tests.log "$OUT/main-tests.log" 2>/dev/null
+fi
+
+ESS=build/essbench
+export ESSBENCH_PLUGIN_PATH=build
+DATA=out/bench-data
+mkdir -p $DATA
+. bench/dataset.sh
+for s in $SETS; do [ $SECONDS -lt 560 ] && set_info "$s"; done
+echo "data at ${SECONDS}s: $(ls $DATA)"
+[ $PHASE = test ] && { echo "END test at ${SECONDS}s"; exit 0; }
+
+AB_SETS="$SETS" AB_STRUCTS="grid hybrid" AB_REPS=$REPS A_LABEL=main B_LABEL=$VARIANT B_BUILD=$V/build \
+    timeout $((AB_END - SECONDS)) bench/ab.sh >"$OUT/ab.txt" 2>&1
+cat "$OUT/ab.txt"
+kd() { # label build env-assignment set structure
+    local js=$T/kd-$1-$4-$5-$RANDOM.json dev=0 p v
+    if env $3 ESSBENCH_PLUGIN_PATH=$2 CUDA_MODULE_LOADING=EAGER $2/essbench run --backend cuda --volume "$vol" \
+        --tf "$tf" --structure $5 --size 64x64 --frames 1 --stats $js >/dev/null 2>$T/kd-err.txt; then
+        for p in classify cells split compact morton sort hierarchy boxes layout; do
+            v=$(phase_of $js $p)
+            dev=$(awk -v a=$dev -v b=${v:-0} 'BEGIN { printf "%.4f", a + b }')
+        done
+        echo "KD $1 $4 $5 dev_ms=$dev split=$(phase_of $js split) nodes=$(scripts/json-field.sh $js nodes)" \
+             "total_ms=$(scripts/json-field.sh $js total_ms)"
+    else
+        echo "KD $1 $4 $5 FAILED $(tail -2 $T/kd-err.txt)"
+    fi
+}
+for s in $SETS; do
+    [ $SECONDS -lt $KD_END ] || break
+    set_info "$s"
+    for r in $KREPS; do
+        kd main build "" $s lbvh
+        kd main build "" $s kd-mls32
+        kd $VARIANT $V/build "" $s kd-mls32
+        kd $VARIANT-nopdl $V/build ESSBENCH_CUDA_KD_NO_PDL=1 $s kd-mls32
+    done
+    kd main build "" $s kd-shallow
+    kd $VARIANT $V/build "" $s kd-shallow
+done 2>&1 | tee "$OUT/kd.txt"
+echo "END $PHASE at ${SECONDS}s"

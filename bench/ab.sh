@@ -28,7 +28,7 @@ for set in ${AB_SETS:-nbody1k}; do
                 if [ $side = A ]; then dir=$A_BUILD label=${A_LABEL:-A}; else dir=$B_BUILD label=${B_LABEL:-B}; fi
                 line=$(ESSBENCH_PLUGIN_PATH=$dir "$dir/essbench" run --backend "${AB_BACKEND:-cuda}" \
                     ${bopt[@]+"${bopt[@]}"} --volume "$vol" --tf "$tf" --structure "$s" \
-                    --size "${AB_SIZE:-1024x1024}" --frames "${AB_FRAMES:-36}" 2>&1 | tail -1)
+                    --size "${AB_SIZE:-1024x1024}" --frames "${AB_FRAMES:-36}" 2>&1 | tail -1) || true   # a failed run is reported below
                 fps=$(echo "$line" | sed -n 's/.* fps=\([^ ]*\).*/\1/p')
                 ms=$(echo "$line" | sed -n 's/.* ms_mean=\([^ ]*\).*/\1/p')
                 smp=$(echo "$line" | sed -n 's/.* samples_per_frame=\([^ ]*\).*/\1/p')

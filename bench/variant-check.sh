@@ -6,7 +6,7 @@
 #
 # Made here, before the call: scripts/carry-debs.sh (.carry/debs, .carry/bin)
 # and .carry/v/$VARIANT.tar, the variant's tree, e.g. for the pending patch
-#   git worktree add /tmp/pv HEAD && git -C /tmp/pv apply bench/pending/exp13.patch &&
+#   mkdir -p .carry/v && git worktree add /tmp/pv HEAD && git -C /tmp/pv apply bench/pending/exp13.patch &&
 #   (cd /tmp/pv && tar -cf "$OLDPWD/.carry/v/exp13.tar" --exclude=.git .)
 # Then one call with carry [".carry"]: `bash bench/variant-check.sh $OUT PHASE`.
 #

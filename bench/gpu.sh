@@ -68,6 +68,7 @@ extra=()
 [ -n "${CELL:-}" ] && extra+=(--cell "$CELL")
 
 source bench/dataset.sh
+source bench/stats.sh
 
 # Where a structure is built: k-d trees and hybrids on the CPU.
 build_backend() {
@@ -75,18 +76,6 @@ build_backend() {
         kd*|hybrid*) echo omp ;;
         *) echo cuda ;;
     esac
-}
-
-# The build's phases of a stats file as "name ms, ..." (empty for none).
-phases_of() {
-    awk '/"phases_ms": *\{ *\}/ { exit } /"phases_ms": *\{/ { on = 1; next } on && /\}/ { exit }
-         on { l = $0; gsub(/[" ,]/, "", l); split(l, a, ":"); printf "%s%s %.3f", (n++ ? ", " : ""), a[1], a[2] }' "$1"
-}
-
-# One phase of a stats file's build (empty when absent).
-phase_of() {
-    awk -v k="$2" '/"phases_ms": *\{ *\}/ { exit } /"phases_ms": *\{/ { on = 1; next } on && /\}/ { exit }
-         on { l = $0; gsub(/[" ,]/, "", l); split(l, a, ":"); if (a[1] == k) { print a[2]; exit } }' "$1"
 }
 
 in_list() {

@@ -31,10 +31,6 @@ VARIANT=${VARIANT:-exp13}
 T=/tmp/variant-check
 V=/tmp/variant/$VARIANT
 mkdir -p "$T" "$OUT"
-phase_of() {
-    awk -v k="$2" '/"phases_ms": *\{ *\}/ { exit } /"phases_ms": *\{/ { on = 1; next } on && /\}/ { exit }
-         on { l = $0; gsub(/[" ,]/, "", l); split(l, a, ":"); if (a[1] == k) { print a[2]; exit } }' "$1"
-}
 SETS="nbody256 nbody512 menger729 nbody1k" REPS=2 KREPS="1 2 3" AB_END=330 KD_END=560 TEST_END=280 ONLY=""
 case $PHASE in
     test | bench) ;;
@@ -84,6 +80,7 @@ export ESSBENCH_PLUGIN_PATH=build
 DATA=out/bench-data
 mkdir -p $DATA
 . bench/dataset.sh
+. bench/stats.sh
 for s in $SETS; do [ $SECONDS -lt 560 ] && set_info "$s"; done
 echo "data at ${SECONDS}s: $(ls $DATA)"
 [ $PHASE = test ] && { echo "END test at ${SECONDS}s"; exit 0; }

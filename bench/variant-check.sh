@@ -17,19 +17,29 @@
 #   only what a fresh one lacks): render A/B of grid and hybrid (bench/ab.sh,
 #   this checkout A, the variant B), then k-d builds on the GPU: LBVH and
 #   kd-mls32 of this checkout, kd-mls32 of the variant with programmatic
-#   dependent launch and without (ESSBENCH_CUDA_KD_NO_PDL=1), kd-shallow of
+#   dependent launch and without (ESSBENCH_CUDA_KD_NO_PDL=1) and the other
+#   runs of KD_VARIANT_ENVS, kd-shallow of
 #   both; per run a KD line with the device ms (the build's event-timed
 #   phases), split, nodes and the build's total_ms.
 # PHASE short / tiny: test and bench in one call for 9 / 6 minutes of device
 #   time (fewer tests, sets and repetitions).
-# Environment: VARIANT (exp13).
+# Environment: VARIANT (exp13; none: this checkout alone, its tests, its
+#   A/B against itself); KD_VARIANT_ENVS, the variant's other kd-mls32 runs
+#   as label:ASSIGNMENT (default nopdl:ESSBENCH_CUDA_KD_NO_PDL=1
+#   notail:ESSBENCH_CUDA_KD_TAIL=0; a variant that lacks a knob ignores it);
+#   VC_SETS, VC_ONLY (the phase's data sets, the variant's tests), VC_AB=0
+#   (no render A/B), VC_AB_STRUCTS (its structures, "grid hybrid"); the A/B
+#   also takes bench/ab.sh's AB_BUILD_BACKEND.
 set -uo pipefail
 OUT=${1:?usage: bench/variant-check.sh OUTDIR test|bench|short|tiny}
 PHASE=${2:-test}
 cd "$(dirname "$0")/.."
 VARIANT=${VARIANT:-exp13}
+KD_VARIANT_ENVS=${KD_VARIANT_ENVS:-nopdl:ESSBENCH_CUDA_KD_NO_PDL=1 notail:ESSBENCH_CUDA_KD_TAIL=0}
 T=/tmp/variant-check
 V=/tmp/variant/$VARIANT
+# VARIANT=none: this checkout alone (its tests; the A/B's B is itself again)
+[ "$VARIANT" = none ] && V=$PWD
 mkdir -p "$T" "$OUT"
 SETS="nbody256 nbody512 menger729 nbody1k" REPS=2 KREPS="1 2 3" AB_END=330 KD_END=560 TEST_END=280 ONLY=""
 case $PHASE in
@@ -39,9 +49,10 @@ case $PHASE in
           ONLY="test_cuda_tree test_hybrid test_cuda_kd" ;;
     *) echo "variant-check: unknown phase '$PHASE'" >&2; exit 2 ;;
 esac
+SETS=${VC_SETS:-$SETS} ONLY=${VC_ONLY:-$ONLY}
 
 # Both builds (the variant's in the background), unless already here.
-if ! [ -x $V/build/essbench ]; then
+if [ "$VARIANT" != none ] && ! [ -x $V/build/essbench ]; then
     [ -f .carry/v/$VARIANT.tar ] || { echo "variant-check: no .carry/v/$VARIANT.tar" >&2; exit 2; }
     mkdir -p $V/.carry
     tar -xf .carry/v/$VARIANT.tar -C $V
@@ -85,9 +96,9 @@ for s in $SETS; do [ $SECONDS -lt 560 ] && set_info "$s"; done
 echo "data at ${SECONDS}s: $(ls $DATA)"
 [ $PHASE = test ] && { echo "END test at ${SECONDS}s"; exit 0; }
 
-AB_SETS="$SETS" AB_STRUCTS="grid hybrid" AB_REPS=$REPS A_LABEL=main B_LABEL=$VARIANT B_BUILD=$V/build \
+[ "${VC_AB:-1}" = 0 ] || AB_SETS="$SETS" AB_STRUCTS="${VC_AB_STRUCTS:-grid hybrid}" AB_REPS=$REPS A_LABEL=main B_LABEL=$VARIANT B_BUILD=$V/build \
     timeout $((AB_END - SECONDS)) bench/ab.sh >"$OUT/ab.txt" 2>&1
-cat "$OUT/ab.txt"
+cat "$OUT/ab.txt" 2>/dev/null
 kd() { # label build env-assignment set structure
     local js=$T/kd-$1-$4-$5-$RANDOM.json dev=0 p v
     if env $3 ESSBENCH_PLUGIN_PATH=$2 CUDA_MODULE_LOADING=EAGER $2/essbench run --backend cuda --volume "$vol" \
@@ -108,10 +119,11 @@ for s in $SETS; do
     for r in $KREPS; do
         kd main build "" $s lbvh
         kd main build "" $s kd-mls32
+        [ "$VARIANT" = none ] && continue
         kd $VARIANT $V/build "" $s kd-mls32
-        kd $VARIANT-nopdl $V/build ESSBENCH_CUDA_KD_NO_PDL=1 $s kd-mls32
+        for e in $KD_VARIANT_ENVS; do kd $VARIANT-${e%%:*} $V/build ${e#*:} $s kd-mls32; done
     done
     kd main build "" $s kd-shallow
-    kd $VARIANT $V/build "" $s kd-shallow
+    [ "$VARIANT" = none ] || kd $VARIANT $V/build "" $s kd-shallow
 done 2>&1 | tee "$OUT/kd.txt"
 echo "END $PHASE at ${SECONDS}s"

@@ -28,8 +28,10 @@
  * render.cu sees: the leaves with samples a ray meets (each a restart of
  * the walk through the cells), how many of them begin at the sample where
  * the one before ended (a span that could go on without a restart), and
- * the lattice steps a ray skips between leaves: the empty space the tree
- * saves the walk through the cells (about steps * STEP / CELL cells). */
+ * how many within a cell's worth of steps (ess_hybrid_join_gap: the
+ * hybrid joins those to the walk before), and the lattice steps a ray
+ * skips between leaves: the empty space the tree saves the walk through
+ * the cells (about steps * STEP / CELL cells). */
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -48,9 +50,12 @@ static node *nodes;
 #define STACK 512
 
 /* Leaves with samples (spans), those beginning where the one before ended
- * (joins), and the lattice steps between a ray's leaves (gap_steps). */
+ * (joins), those beginning at most ess_hybrid_join_gap after it at the run's
+ * default cell of 16 (the hybrid walks them on without a restart: near),
+ * and the lattice steps between a ray's leaves (gap_steps). */
+#define REPLAY_CELL 16u
 typedef struct span_stats {
-    long spans, joins, gap_steps;
+    long spans, joins, near, gap_steps;
 } span_stats;
 
 /* One ray's lane walk: log[i] = samples of the leaf reached at iteration i
@@ -80,6 +85,7 @@ static int lane_walk(const ess_ray *r, float t0, float t1, float dt, int *log, l
                 sp_st->spans++;
                 if (last_end >= 0) {
                     sp_st->joins += k0 == last_end;
+                    sp_st->near += k0 - last_end <= ess_hybrid_join_gap(REPLAY_CELL, dt);
                     sp_st->gap_steps += k0 - last_end;
                 }
                 last_end = k1;
@@ -272,7 +278,7 @@ int main(int argc, char **argv)
     static int logs[32][MAX_STEPS];
     long lane_steps = 0, lane_sample_steps = 0, warp_steps = 0, warp_sample_steps = 0, rays = 0, ray_samples = 0;
     long mismatches = 0, handed_over = 0, warps = 0;
-    span_stats sp_st = {0, 0, 0};
+    span_stats sp_st = {0, 0, 0, 0};
     for (uint32_t ty = 0; ty + 4 <= size; ty += 4)
         for (uint32_t tx = 0; tx + 8 <= size; tx += 8) {
             ess_ray r[32];
@@ -313,9 +319,10 @@ int main(int argc, char **argv)
            warps, handed_over);
     printf("rays whose samples differ between the walks: %ld\n", mismatches);
     if (rays)
-        printf("hybrid span walk: %.2f leaves with samples a ray, %.2f of them beginning where the one before ended; "
-               "%.2f lattice steps a ray between leaves\n",
+        printf("hybrid span walk: %.2f leaves with samples a ray, %.2f of them beginning where the one before ended, "
+               "%.2f within a cell of %u (walks a ray after joining: %.2f); %.2f lattice steps a ray between leaves\n",
                (double)sp_st.spans / (double)rays, (double)sp_st.joins / (double)rays,
+               (double)sp_st.near / (double)rays, REPLAY_CELL, (double)(sp_st.spans - sp_st.near) / (double)rays,
                (double)sp_st.gap_steps / (double)rays);
     return mismatches || handed_over ? 1 : 0;
 }

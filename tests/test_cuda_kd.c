@@ -560,9 +560,13 @@ static void test_paths_and_rebuilds(void **state)
     const ess_build_params p = kd_params(2, 4, ESS_KD_BUILDER_PARALLEL), q = kd_params(0, 7, ESS_KD_BUILDER_BINNED);
     ess_hierarchy want = ref_tree(f.occ, f.d, &p), want_q = ref_tree(f.occ, f.d, &q);
     /* the packed uint8 kernel, the generic kernel on the linear copy, the
-     * generic kernel on the texture: the same mask, the same tree */
-    static const char *envs[][2] = {{NULL, NULL}, {"ESSBENCH_CUDA_PACKED", "0"}, {"ESSBENCH_CUDA_LINEAR", "0"}};
-    for (size_t e = 0; e < 3; e++) {
+     * generic kernel on the texture: the same mask, the same tree; and the
+     * builder's level kernels launched plainly instead of by PDL */
+    static const char *envs[][2] = {{NULL, NULL},
+                                    {"ESSBENCH_CUDA_PACKED", "0"},
+                                    {"ESSBENCH_CUDA_LINEAR", "0"},
+                                    {"ESSBENCH_CUDA_KD_NO_PDL", "1"}};
+    for (size_t e = 0; e < sizeof envs / sizeof envs[0]; e++) {
         if (envs[e][0]) setenv(envs[e][0], envs[e][1], 1);
         void *ctx = open_ctx(gpu, &f.vol, &f.tf, ESS_FILTER_SW);
         if (envs[e][0]) unsetenv(envs[e][0]);

@@ -443,7 +443,7 @@ static void test_tree_modes(void **state)
     static const char *const modes[] = {"lane", "warp", "spans", NULL}; /* NULL: unset, the default */
     const size_t nb = sizeof modes / sizeof modes[0];
     const size_t cases[] = {0, 1, 3};
-    int hybrid_sizes[2] = {0, 0};
+    int hybrid_sizes[3] = {0, 0, 0};
     for (size_t ci = 0; ci < sizeof cases / sizeof cases[0]; ci++) {
         const size_t c = cases[ci];
         void *buf = make_voxels(image_cases[c].dims, image_cases[c].type, image_cases[c].pat, 1800 + c);
@@ -455,9 +455,12 @@ static void test_tree_modes(void **state)
         for (size_t s = 0; s < NSTRUCTS; s++) {
             ess_accel acc;
             build_ok(structures[s].on_gpu ? gpu : cpu, structures[s].on_gpu ? gb : cc, &structures[s].bp, &acc, NULL);
-            /* the span walk takes trees of at most 63 nodes (ESS_CUDA_SPANS
-             * in src/backend_cuda/render.cuh); both sides are covered */
-            if (acc.kind == ESS_STRUCT_HYBRID) hybrid_sizes[acc.tree.count > 63] = 1;
+            /* the default walk of a hybrid: one leaf's alone (TREE_ONE),
+             * the span walk for trees of 2 to 63 nodes (ESS_CUDA_SPANS in
+             * src/backend_cuda/render.cuh), the lane walk beyond; all
+             * three are covered */
+            if (acc.kind == ESS_STRUCT_HYBRID && acc.tree.count > 0)
+                hybrid_sizes[acc.tree.count == 1 ? 0 : acc.tree.count <= 63 ? 1 : 2] = 1;
             for (int f = 0; f < 2; f++) {
                 float *ref[NVIEWS] = {0};
                 uint64_t ref_samples[NVIEWS] = {0};
@@ -498,7 +501,7 @@ static void test_tree_modes(void **state)
         ess_volume_close(&vol);
         free(buf);
     }
-    assert_true(hybrid_sizes[0] && hybrid_sizes[1]);
+    assert_true(hybrid_sizes[0] && hybrid_sizes[1] && hybrid_sizes[2]);
 }
 
 /* ---- a tree deeper than the small stack ----------------------------------- */

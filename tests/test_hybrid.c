@@ -217,9 +217,11 @@ static void test_tree_is_kd_shallow(void **state)
 /* ---- images ---------------------------------------------------------------- */
 
 /* Built on OpenMP, rendered by rbe: hybrid against naive of the same
- * renderer on the views of check_views; on OpenMP also against kd-shallow,
- * whose samples are a superset (the hybrid marches only the visible cells of
- * the same leaves). */
+ * renderer on the views of check_views; on OpenMP also against its own grid
+ * walked alone over the whole ray, whose samples are a superset: the hybrid
+ * walks the same cells over the parts of a ray that its leaves cover
+ * (leaves close together as one walk, ess_hybrid_join_gap), and marches
+ * only the visible ones. */
 static void compare_images(const ess_backend_v1 *rbe, const char *label)
 {
     const struct { uint64_t dims[3]; test_pattern pat; ess_voxel_type type; uint32_t cell; } cases[] = {
@@ -234,10 +236,8 @@ static void compare_images(const ess_backend_v1 *rbe, const char *label)
         scene s;
         scene_random(&s, load_backend("omp"), cases[c].dims, cases[c].type, cases[c].pat, 1700 + c, 1710 + c);
         void *rctx = scene_renderer(&s, rbe);
-        ess_build_params kp = kd_shallow_params();
-        ess_accel hy, kd;
+        ess_accel hy;
         build_hybrid(&s, cases[c].cell, &hy);
-        build(s.be, s.ctx, &kp, &kd);
         assert_true(hy.grid.visible_count > 0);
         for (size_t w = 0; w < CHECK_VIEWS; w++) {
             const check_view *v = &check_views[w];
@@ -245,14 +245,15 @@ static void compare_images(const ess_backend_v1 *rbe, const char *label)
             snprintf(what, sizeof what, "%s: case %zu view %zu", label, c, w);
             uint64_t sh = expect_matches_naive(rbe, rctx, &s.vol, &hy, v->w, v->h, v->frame, v->frames, v->elev, what);
             if (rbe == s.be) {
-                const shot k = render_with(&s, &kd, v, 0.5f);
+                ess_accel grid_alone = hy;
+                grid_alone.kind = ESS_STRUCT_GRID;
+                const shot k = render_with(&s, &grid_alone, v, 0.5f);
                 assert_true(sh <= k.samples);
                 free(k.img);
             }
         }
         assert_int_equal(rbe->use_accel(rctx, NULL, NULL, &(ess_error){0}), ESS_OK);
         ess_accel_free(&hy);
-        ess_accel_free(&kd);
         scene_close(&s);
     }
 }

@@ -23,6 +23,7 @@
  * positions, in the same order, and composite the same colour as the lane
  * walk that runs walk_cells in each leaf, over random grids of visible
  * cells, as render.cu's two hybrid paths do. */
+#include <algorithm>
 #include <barrier>
 #include <cmath>
 #include <cstdint>
@@ -298,16 +299,55 @@ static void test_warp_walk_takes_the_lane_walks_samples(void **state)
 
 /* ---- the hybrid's span walk (render.cuh) ------------------------------------ */
 
-/* A sampler that logs the lattice positions it is asked for, and a TF
- * whose opacity makes some rays terminate inside their leaves. */
+/* A sampler that logs the lattice positions it is asked for (all of them,
+ * or with `only_opaque` those whose value the TF makes opaque), and a TF
+ * whose opacity makes some rays terminate inside their leaves. With
+ * `respect` set it returns 0 (transparent) wherever a real volume must be
+ * empty for the tree and the grid to be right: outside every leaf box, and
+ * within a voxel of a cell that is not visible (a cell's flag covers its
+ * one-voxel halo). */
+struct respect_view {
+    const std::vector<ess_node> *leaves;
+    const ess_cuda_grid_view *g;
+};
 struct logging_sampler {
     std::vector<float> *log;
+    const respect_view *respect;
+    float only_opaque;   /* log values above it; -inf: every position */
+    bool empty_at(float x, float y, float z) const
+    {
+        const float p[3] = {x, y, z};
+        bool in_leaf = false;
+        for (const ess_node &n : *respect->leaves) {
+            bool in = true;
+            for (int a = 0; a < 3; a++) in = in && p[a] >= (float)n.lo[a] && p[a] <= (float)n.hi[a];
+            if (in) {
+                in_leaf = true;
+                break;
+            }
+        }
+        if (!in_leaf) return true;
+        const ess_cuda_grid_view &g = *respect->g;
+        int lo[3], hi[3];
+        for (int a = 0; a < 3; a++) {
+            lo[a] = std::max(0, (int)std::floor((p[a] - 1.0f) / g.cell));
+            hi[a] = std::min(g.cells[a] - 1, (int)std::floor((p[a] + 1.0f) / g.cell));
+        }
+        for (int z2 = lo[2]; z2 <= hi[2]; z2++)
+            for (int y2 = lo[1]; y2 <= hi[1]; y2++)
+                for (int x2 = lo[0]; x2 <= hi[0]; x2++)
+                    if (!g.visible[((size_t)z2 * g.cells[1] + y2) * g.cells[0] + x2]) return true;
+        return false;
+    }
     float operator()(float x, float y, float z) const
     {
-        log->push_back(x);
-        log->push_back(y);
-        log->push_back(z);
-        return x + y + z;
+        const float v = respect && empty_at(x, y, z) ? 0.0f : x + y + z;
+        if (v > only_opaque) {
+            log->push_back(x);
+            log->push_back(y);
+            log->push_back(z);
+        }
+        return v;
     }
 };
 struct opacity_tf {
@@ -316,14 +356,71 @@ struct opacity_tf {
     float3 rgb(const ess_tf_sample &) const { return float3{1.0f, 0.5f, 0.25f}; }
 };
 
-/* render.cu's hybrid, both ways: the lane walk with walk_cells per leaf, and
- * the span walk (leaves collected, then walk_spans); the same positions
- * sampled, in the same order, and the same colour. */
+/* What one walk of a ray gave. */
+struct walk_result {
+    std::vector<float> log;
+    ess_cuda_acc acc = {0, 0, 0, 0};
+    uint32_t n = 0;
+    int spans = 0;
+    bool same(const walk_result &o, bool counts) const
+    {
+        return log == o.log && std::memcmp(&acc, &o.acc, sizeof acc) == 0 && (!counts || n == o.n);
+    }
+};
+
+/* render.cu's hybrid, lane walk: a leaf's walk waiting for the next leaf,
+ * which may join it (ess_cuda_leaf_walk and _flush, as render.cu's leaf and
+ * flush lambdas call them). */
+static walk_result lane_walk(const ess_hierarchy &h, const ess_ray &r, float t0, float t1, const ess_cuda_march &m,
+                             const ess_cuda_grid_view &g, const opacity_tf &tf, const respect_view *respect,
+                             float only_opaque)
+{
+    walk_result w;
+    const logging_sampler smp{&w.log, respect, only_opaque};
+    ess_cuda_span pend = {0.0f, 0.0f, -1, 0};
+    auto leaf = [&](float ta, float tb, float eps, int32_t k0, int32_t k1) -> int {
+        const int32_t before = pend.k_lo;
+        const int ended =
+            ess_cuda_leaf_walk(smp, tf, m, g, r, t0, pend, ess_cuda_leaf_span(ta, tb, eps, t0, t1, k0, k1), w.acc, w.n);
+        w.spans += pend.k_lo != before;   /* not joined: a walk of its own */
+        return ended;
+    };
+    ess_cuda_trace_tree<64>(h.nodes, r, t0, t1, m.dt, leaf);
+    ess_cuda_leaf_flush(smp, tf, m, g, r, t0, pend, w.acc, w.n);
+    return w;
+}
+
+/* render.cu's hybrid, span walk: the leaves collected (ess_cuda_span_add,
+ * joined as above), then walk_spans. */
+static walk_result span_walk(const ess_hierarchy &h, const ess_ray &r, float t0, float t1, const ess_cuda_march &m,
+                             const ess_cuda_grid_view &g, const opacity_tf &tf)
+{
+    walk_result w;
+    const logging_sampler smp{&w.log, nullptr, -INFINITY};
+    ess_cuda_span spans[ESS_CUDA_SPANS + 1];
+    int count = 0;
+    auto collect = [&](float ta, float tb, float eps, int32_t k0, int32_t k1) -> int {
+        ess_cuda_span_add(spans, count, ess_cuda_leaf_span(ta, tb, eps, t0, t1, k0, k1), g.join_gap);
+        return 0;
+    };
+    ess_cuda_trace_tree<64>(h.nodes, r, t0, t1, m.dt, collect);
+    spans[count].k_lo = -1;
+    if (count) ess_cuda_walk_spans(smp, tf, m, g, r, t0, spans, w.acc, w.n);
+    w.spans = count;
+    return w;
+}
+
+/* render.cu's hybrid, both ways (the lane walk with walk_cells per leaf,
+ * and the span walk), with consecutive leaves joined as in production
+ * (ess_hybrid_join_gap): the same positions sampled, in the same order, and
+ * the same colour. And joining changes no image: on a volume that is empty
+ * wherever the tree and grid say (respect_view), the joined walk composites
+ * exactly the samples, in the same order, of the walk that never joins. */
 static void test_span_walk_takes_the_lane_walks_samples(void **state)
 {
     (void)state;
     std::mt19937 rng(5151);
-    long rays = 0, multi = 0, sampled = 0;
+    long rays = 0, multi = 0, sampled = 0, joined = 0, joined_over_gap = 0, opaque = 0;
     for (int t = 0; t < 24; t++) {
         const int32_t dims[3] = {8 + (int32_t)(rng() % 40), 8 + (int32_t)(rng() % 40), 8 + (int32_t)(rng() % 40)};
         float dims_f[3] = {(float)dims[0], (float)dims[1], (float)dims[2]};
@@ -332,6 +429,20 @@ static void test_span_walk_takes_the_lane_walks_samples(void **state)
         if (h.count > 2 * ESS_CUDA_SPANS - 1) {
             ess_hierarchy_free(&h);
             continue;
+        }
+        /* the part of each leaf that a traversal reaches: inside all of
+         * its ancestors too (random_tree's parents are now and then
+         * smaller than their children) */
+        std::vector<ess_node> leaves;
+        for (uint32_t i = 0; i < h.count; i++) {
+            if (h.nodes[i].first_child) continue;
+            ess_node b = h.nodes[i];
+            for (uint32_t p = b.parent; p != UINT32_MAX; p = h.nodes[p].parent)
+                for (int a = 0; a < 3; a++) {
+                    b.lo[a] = std::max(b.lo[a], h.nodes[p].lo[a]);
+                    b.hi[a] = std::min(b.hi[a], h.nodes[p].hi[a]);
+                }
+            leaves.push_back(b);
         }
         const int cell = 2 + (int)(rng() % 7);
         ess_cuda_grid_view g;
@@ -342,8 +453,9 @@ static void test_span_walk_takes_the_lane_walks_samples(void **state)
             g.cells[a] = (dims[a] + cell - 1) / cell;
             all *= (size_t)g.cells[a];
         }
-        for (size_t i = 0; i < all; i++) vis.push_back(rng() % 3 != 0);
+        for (size_t i = 0; i < all; i++) vis.push_back(rng() % 5 != 0);
         g.visible = vis.data();
+        const respect_view respect{&leaves, &g};
         for (int b = 0; b < 400; b++) {
             std::uniform_real_distribution<float> unit(-1.0f, 1.0f);
             ess_ray r;
@@ -359,42 +471,44 @@ static void test_span_walk_takes_the_lane_walks_samples(void **state)
             m.dt = (rng() % 2) ? 0.5f : 0.7f;
             m.ert = b % 2 ? 2.0f : 0.9f;   /* every other ray may terminate early */
             const opacity_tf tf{b % 3 == 0 ? 1e30f : 0.5f * (dims_f[0] + dims_f[1] + dims_f[2])};
-            std::vector<float> want, got;
-            ess_cuda_acc wa = {0, 0, 0, 0}, ga = {0, 0, 0, 0};
-            uint32_t wn = 0, gn = 0;
-            /* the lane walk, render.cu's leaf lambda */
-            const logging_sampler ws{&want}, gs{&got};
-            auto leaf = [&](float ta, float tb, float eps, int32_t k0, int32_t k1) -> int {
-                const float ea = ta - eps, eb = tb + eps;
-                return ess_cuda_walk_cells(ws, tf, m, g, r, t0, ea > t0 ? ea : t0, eb < t1 ? eb : t1, k0, k1, wa, wn);
-            };
-            ess_cuda_trace_tree<64>(h.nodes, r, t0, t1, m.dt, leaf);
-            /* the span walk, render.cu's collect lambda */
-            ess_cuda_span spans[ESS_CUDA_SPANS + 1];
-            int count = 0;
-            auto collect = [&](float ta, float tb, float eps, int32_t k0, int32_t k1) -> int {
-                const float ea = ta - eps, eb = tb + eps;
-                spans[count++] = ess_cuda_span{ea > t0 ? ea : t0, eb < t1 ? eb : t1, k0, k1};
-                return 0;
-            };
-            ess_cuda_trace_tree<64>(h.nodes, r, t0, t1, m.dt, collect);
-            spans[count].k_lo = -1;
-            if (count) ess_cuda_walk_spans(gs, tf, m, g, r, t0, spans, ga, gn);
+            g.join_gap = ess_hybrid_join_gap((uint32_t)cell, m.dt);
+            const walk_result lw = lane_walk(h, r, t0, t1, m, g, tf, nullptr, -INFINITY);
+            const walk_result sw = span_walk(h, r, t0, t1, m, g, tf);
             rays++;
-            multi += count > 1;
-            sampled += !want.empty();
-            if (want != got || wn != gn || std::memcmp(&wa, &ga, sizeof wa) != 0) {
+            multi += sw.spans > 1;
+            sampled += !lw.log.empty();
+            if (!lw.same(sw, true)) {
                 print_message("tree %d ray %d: %u samples by the lane walk, %u by the span walk (%d spans)\n", t, b,
-                              wn, gn, count);
+                              lw.n, sw.n, sw.spans);
                 fail();
             }
+            /* joining against never joining (gap -1), on a volume the tree
+             * and grid are right about: the same opaque samples */
+            const float thr = tf.alpha_of;
+            const walk_result j = lane_walk(h, r, t0, t1, m, g, tf, &respect, thr);
+            ess_cuda_grid_view never = g;
+            never.join_gap = -1;
+            const walk_result s = lane_walk(h, r, t0, t1, m, never, tf, &respect, thr);
+            if (!j.same(s, false)) {
+                print_message("tree %d ray %d: joined %zu opaque samples in %d walks, unjoined %zu in %d\n", t, b,
+                              j.log.size() / 3, j.spans, s.log.size() / 3, s.spans);
+                fail();
+            }
+            joined += j.spans < s.spans;
+            joined_over_gap += j.spans < s.spans && j.n > s.n;
+            opaque += !j.log.empty();
         }
         ess_hierarchy_free(&h);
     }
-    /* rays that met several leaves, and rays that took samples */
+    /* rays that met several leaves, rays that took samples, joins that
+     * walked through a gap between leaves, and opaque samples to compare */
     assert_true(multi > rays / 10);
     assert_true(sampled > rays / 4);
-    printf("# %ld rays, %ld through more than one leaf, %ld with samples\n", rays, multi, sampled);
+    assert_true(joined_over_gap > rays / 50);
+    assert_true(opaque > rays / 10);
+    printf("# %ld rays, %ld through more than one walk, %ld with samples; %ld joined leaves (%ld over a gap), %ld "
+           "with opaque samples\n",
+           rays, multi, sampled, joined, joined_over_gap, opaque);
 }
 
 int main(void)

@@ -86,4 +86,17 @@ ESS_HD float ess_lattice_t(int32_t k, float t_enter, float dt)
     return t_enter + ((float)k + 0.5f) * dt;
 }
 
+/* The hybrid (both backends) walks two consecutive leaves of a ray as one
+ * walk through the grid cells when the second's first sample comes at most
+ * this many lattice steps after the first's last: one cell's worth. The
+ * samples in between lie outside every leaf, so their alpha is 0 and
+ * taking them changes nothing, and walking through less than a cell costs
+ * less than starting the DDA afresh (kd-shallow's leaves touch or nearly
+ * touch along most rays: bench/RESULTS.md, seventh session). */
+ESS_HD int32_t ess_hybrid_join_gap(uint32_t cell, float dt)
+{
+    float steps = (float)cell / dt;
+    return steps < 1.0f ? 0 : (steps < 1.0e6f ? (int32_t)steps : 1000000);
+}
+
 #endif

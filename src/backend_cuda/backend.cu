@@ -103,6 +103,10 @@ static ess_status cuda_create(const ess_backend_config *cfg, void **ctx, ess_dev
                                               : TREE_AUTO;
     const char *pk = getenv("ESSBENCH_CUDA_PACKED");
     c->classify_packed = !(pk && strcmp(pk, "0") == 0);
+    /* The k-d builder's level launches (kd_parallel.cu): 1 turns PDL off,
+     * otherwise the first build decides from the loaded code. */
+    const char *np = getenv("ESSBENCH_CUDA_KD_NO_PDL");
+    c->kd_pdl = np && strcmp(np, "1") == 0 ? 0 : -1;
     snprintf(c->device_name, sizeof c->device_name, "%s", info->name);
     c->total_mem = prop.totalGlobalMem;
     for (int a = 0; a < 3; a++) c->max_tex3d[a] = prop.maxTexture3D[a];

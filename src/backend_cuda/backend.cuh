@@ -34,8 +34,9 @@ static inline uint32_t ess_cuda_lin_pitch(uint64_t dx) { return (uint32_t)((dx +
 
 /* How the lanes of a warp walk a tree (render.cu, tree.cuh;
  * ESSBENCH_CUDA_TREE = lane | warp | spans (hybrids only); TREE_AUTO: per
- * structure). */
-enum { TREE_AUTO, TREE_LANE, TREE_WARP, TREE_SPANS };
+ * structure). TREE_ONE, never asked for: the default for a hybrid whose
+ * tree is one leaf. */
+enum { TREE_AUTO, TREE_LANE, TREE_WARP, TREE_SPANS, TREE_ONE };
 
 typedef struct ess_cuda_grid {
     uint32_t cell;            /* 0: no grid */
@@ -120,6 +121,9 @@ typedef struct ess_cuda_ctx {
     int smem_tf;               /* TF alpha pairs in shared memory where they fit */
     int tree_mode;             /* TREE_AUTO, TREE_LANE, TREE_WARP or TREE_SPANS */
     int classify_packed;       /* uint8: the four-voxels-per-thread kernel */
+    int kd_pdl;                /* the parallel k-d builder's level kernels by programmatic
+                                  dependent launch: 1 yes, 0 no (also ESSBENCH_CUDA_KD_NO_PDL=1),
+                                  -1 not decided yet (kd_parallel.cu, at the first build) */
     char device_name[256];
     size_t total_mem;
     int max_tex3d[3];

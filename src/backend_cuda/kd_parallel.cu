@@ -41,6 +41,11 @@
  * a sum per chunk, then a rescan of each chunk from the sums before it, so
  * a level costs five plain launches (CUB's device scans cost two launches
  * each and a dispatch on the host).
+ * Where the kernels run as sm_90+ code, the five go by programmatic
+ * dependent launch (kp_launch, kp_after_previous): each may be scheduled
+ * while the one before it still runs and waits on the GPU, not behind a
+ * launch gap, for that one's writes; on small volumes the gaps were most of
+ * a level's ~45 us. ESSBENCH_CUDA_KD_NO_PDL=1 launches them plainly (A/B).
  * The kernels read a level's sizes (nodes, cells, output index) from a
  * header in device memory that the level before wrote (kp_head), so the
  * host enqueues KP_BATCH levels at a time, every launch sized for the most
@@ -94,6 +99,33 @@
 #define KP_TILE (KP_THREADS * KP_ITEMS)
 #define KP_PARTS_PER_SM 8            /* blocks of the chunked kernels, per SM */
 
+/* ---- programmatic dependent launch -------------------------------------------------
+ * Every level kernel calls this first, before it touches memory. On sm_90+
+ * it lets the next kernel of the stream be scheduled now, then waits until
+ * the kernel before it has completed and its writes are visible.
+ *
+ * Triggering at the very start is safe: the trigger only lets the next
+ * grid be scheduled (and it fires once every block of this grid has
+ * started, so the next grid's blocks never take an SM this one still needs
+ * for blocks that have not started). What makes reads safe is the wait:
+ * cudaGridDependencySynchronize returns only once the grid before has
+ * completely finished and flushed its memory, however early it triggered.
+ * Since every level kernel waits before its first access, a kernel past
+ * its wait knows the one before it finished, which itself got past its own
+ * wait only after the one before that had finished, and so on: the chain
+ * is as ordered as plain launches for reads and writes alike (no kernel
+ * overwrites what an earlier one may still read), only the gaps overlap.
+ * A level kernel that waited later, or not at all, would break that.
+ * Compiled for an older architecture (the compute_75 PTX) it is empty,
+ * and kp_pdl then keeps the launches plain. */
+__device__ __forceinline__ void kp_after_previous()
+{
+#if defined(__CUDA_ARCH__) && __CUDA_ARCH__ >= 900
+    cudaTriggerProgrammaticLaunchCompletion();
+    cudaGridDependencySynchronize();
+#endif
+}
+
 static size_t kp_slot_boxes(uint32_t count, int N)
 {
     const uint32_t G = ESS_KD_MAX_SLOTS / (uint32_t)(N + 1);
@@ -106,6 +138,7 @@ __global__ void __launch_bounds__(KP_THREADS, 3)
     kp_reduce_kernel(const uint64_t *keys, const uint32_t *boxes, const uint32_t *node_of, const kp_head *h,
                      const kp_node *nodes, ess_kd_box *slots, int N)
 {
+    kp_after_previous();   /* before reading the header */
     /* a level of small nodes and leaves only: choose does it all */
     if (h->big == 0) return;
     const uint32_t cells = h->cells;
@@ -255,6 +288,7 @@ __global__ void __launch_bounds__(KP_THREADS, 2)
     kp_choose_kernel(const kp_node *nodes, const kp_head *h, const uint64_t *keys, const uint32_t *boxes,
                      ess_kd_box *slots, int N, ess_kd_choice *dec, uint32_t *node_part, uint32_t parts)
 {
+    kp_after_previous();
     uint32_t lo, hi, sum = 0;
     kp_chunk(h->count, blockIdx.x, parts, &lo, &hi);
     const uint32_t lane = threadIdx.x & 31;
@@ -285,6 +319,7 @@ __global__ void __launch_bounds__(KP_THREADS)
     kp_child_kernel(const kp_head *h, const ess_kd_choice *dec, const uint32_t *node_part, uint32_t *child,
                     const uint64_t *keys, const uint32_t *node_of, uint64_t *cell_part, uint32_t parts)
 {
+    kp_after_previous();
     const uint32_t count = h->count, cells = h->cells;
     uint32_t lo, hi;
     kp_chunk(count, blockIdx.x, parts, &lo, &hi);
@@ -303,6 +338,7 @@ __global__ void __launch_bounds__(KP_THREADS)
     kp_side_kernel(const kp_head *h, const uint64_t *keys, const uint32_t *node_of, const ess_kd_choice *dec,
                    const uint64_t *cell_part, uint64_t *S, uint32_t parts)
 {
+    kp_after_previous();
     const uint32_t cells = h->cells;
     uint32_t lo, hi;
     kp_chunk(cells, blockIdx.x, parts, &lo, &hi);
@@ -322,6 +358,7 @@ __global__ void __launch_bounds__(KP_THREADS)
                            const uint64_t *keys, const uint32_t *boxes, const uint32_t *node_of, uint64_t *nkeys,
                            uint32_t *nboxes, uint32_t *nnode_of)
 {
+    kp_after_previous();
     const uint32_t i = blockIdx.x * blockDim.x + threadIdx.x;
     L.count = h->count;
     L.cells = h->cells;
@@ -340,6 +377,52 @@ __global__ void __launch_bounds__(KP_THREADS)
 }
 
 /* ---- the builder -------------------------------------------------------------------- */
+
+/* Whether the level kernels go by programmatic dependent launch, decided at
+ * the context's first build (c->kd_pdl -1: not yet; ESSBENCH_CUDA_KD_NO_PDL=1
+ * made it 0 at create). Only where the loaded code was compiled for sm_90+
+ * (kp_after_previous waits there): ptxVersion is the virtual architecture
+ * the code was compiled from (90 for the sm_90 machine code), so the
+ * compute_75 PTX JIT-compiled on a newer card (binaryVersion >= 90, but no
+ * wait in it) is launched plainly. The five kernels are one module, so one
+ * of them tells. */
+static ess_status kp_pdl(ess_cuda_ctx *c, ess_error *err)
+{
+    if (c->kd_pdl >= 0) return ESS_OK;
+    cudaFuncAttributes fa;
+    ESS_CU(err, cudaFuncGetAttributes(&fa, kp_choose_kernel), "cudaFuncGetAttributes(cuda kd choose kernel)");
+    c->kd_pdl = fa.binaryVersion >= 90 && fa.ptxVersion >= 90;
+    return ESS_OK;
+}
+
+/* A level kernel of blocks x KP_THREADS on the stream; with pdl, allowed
+ * to start before the kernel ahead of it in the stream ends
+ * (kp_after_previous). The first level's first kernel follows the plain
+ * work of the build's start (copies, memsets, maybe the slots' clear
+ * kernel) and is still correct: only a kernel ahead of it can overlap, a
+ * plain one triggers implicitly as its blocks end, and the wait covers its
+ * writes all the same; copies and memsets are waited for as usual. Errors
+ * are left for the caller's ESS_CU_LAUNCH, as with <<<>>>: cudaGetLastError
+ * also returns a failed cudaLaunchKernelEx's. */
+template <typename... P, typename... A>
+static void kp_launch(bool pdl, unsigned blocks, cudaStream_t s, void (*kernel)(P...), A... args)
+{
+    if (!pdl) {
+        kernel<<<blocks, KP_THREADS, 0, s>>>(args...);
+        return;
+    }
+    cudaLaunchAttribute attr = {};
+    attr.id = cudaLaunchAttributeProgrammaticStreamSerialization;
+    attr.val.programmaticStreamSerializationAllowed = 1;
+    cudaLaunchConfig_t cfg = {};
+    cfg.gridDim = dim3(blocks);
+    cfg.blockDim = dim3(KP_THREADS);
+    cfg.dynamicSmemBytes = 0;
+    cfg.stream = s;
+    cfg.attrs = &attr;
+    cfg.numAttrs = 1;
+    (void)cudaLaunchKernelEx(&cfg, kernel, args...);
+}
 
 /* The per-build arrays, sized by the n cells: node ids (two buffers), S;
  * the headers; the chunked kernels' per-block sums. */
@@ -503,6 +586,10 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     }
     /* from here until the last level's choose, slots may hold boxes */
     K->slots_dirty = 1;
+    st = kp_pdl(c, err);
+    if (st) return st;
+    const bool pdl = c->kd_pdl == 1;
+    cudaStream_t s = c->stream;
 
     /* Batches of KP_BATCH levels: the first level's nodes (count) and cells
      * are known on the host, the later ones only bounded. */
@@ -539,20 +626,17 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
             const uint32_t *node_of = W.node_of[cn];
             L.next_cap = bound[k + 1];
             if (big) {
-                kp_reduce_kernel<<<rblocks, KP_THREADS, 0, c->stream>>>(keys, boxes, node_of, h, nodes, slots, N);
+                kp_launch(pdl, rblocks, s, kp_reduce_kernel, keys, boxes, node_of, h, nodes, slots, N);
                 ESS_CU_LAUNCH(err, "cuda kd parallel reduce kernel");
             }
-            kp_choose_kernel<<<parts, KP_THREADS, 0, c->stream>>>(nodes, h, keys, boxes, slots, N, dec, W.node_part,
-                                                                  parts);
+            kp_launch(pdl, parts, s, kp_choose_kernel, nodes, h, keys, boxes, slots, N, dec, W.node_part, parts);
             ESS_CU_LAUNCH(err, "cuda kd parallel choose kernel");
-            kp_child_kernel<<<parts, KP_THREADS, 0, c->stream>>>(h, dec, W.node_part, child, keys, node_of,
-                                                                 W.cell_part, parts);
+            kp_launch(pdl, parts, s, kp_child_kernel, h, dec, W.node_part, child, keys, node_of, W.cell_part, parts);
             ESS_CU_LAUNCH(err, "cuda kd parallel child kernel");
-            kp_side_kernel<<<parts, KP_THREADS, 0, c->stream>>>(h, keys, node_of, dec, W.cell_part, W.S, parts);
+            kp_launch(pdl, parts, s, kp_side_kernel, h, keys, node_of, dec, W.cell_part, W.S, parts);
             ESS_CU_LAUNCH(err, "cuda kd parallel side kernel");
-            kp_emit_scatter_kernel<<<cblocks, KP_THREADS, 0, c->stream>>>(
-                L, h, nodes, dec, child, W.S, (ess_node *)K->d_out, next, keys, boxes, node_of, K->keys[cc ^ 1],
-                K->boxes[cc ^ 1], W.node_of[cn ^ 1]);
+            kp_launch(pdl, cblocks, s, kp_emit_scatter_kernel, L, h, nodes, dec, child, W.S, (ess_node *)K->d_out, next,
+                      keys, boxes, node_of, K->keys[cc ^ 1], K->boxes[cc ^ 1], W.node_of[cn ^ 1]);
             ESS_CU_LAUNCH(err, "cuda kd parallel emit/scatter kernel");
             nb ^= 1;
             cc ^= 1;

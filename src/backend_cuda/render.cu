@@ -17,8 +17,11 @@
  * shared memory when the table has at most ESS_TF_SHARED_MAX_ENTRIES: a
  * 4096-entry table takes 32 KB a block, which costs occupancy and L1),
  * ESSBENCH_CUDA_TREE = lane | warp | spans (tree.cuh, render.cuh; default:
- * warp for k-d trees and LBVHs, spans for hybrids of at most
- * 2 * ESS_CUDA_SPANS - 1 nodes, lane for larger ones). */
+ * warp for k-d trees and LBVHs, spans for hybrids of 2 to
+ * 2 * ESS_CUDA_SPANS - 1 nodes, lane for larger ones, and a hybrid of one
+ * leaf walks that leaf's cells alone). The other knobs:
+ * ESSBENCH_CUDA_PACKED = 0 (classify.cu), ESSBENCH_CUDA_LINEAR = 0
+ * (volume.cu), ESSBENCH_CUDA_KD_NO_PDL = 1 (kd_parallel.cu). */
 #include <stdlib.h>
 #include <string.h>
 
@@ -49,7 +52,10 @@ enum { TRAV_NAIVE, TRAV_GRID, TRAV_TREE, TRAV_HYBRID };
  * registers; the hybrid's span walk at 5 (48 registers, a few bytes of
  * spills) keeps the grid kernel's occupancy, which its loop otherwise
  * misses by 11 registers. */
-template <int TRAV, int MODE> constexpr int rd_min_blocks() { return TRAV == TRAV_HYBRID && MODE == TREE_SPANS ? 5 : 4; }
+template <int TRAV, int MODE> constexpr int rd_min_blocks()
+{
+    return TRAV == TRAV_HYBRID && (MODE == TREE_SPANS || MODE == TREE_ONE) ? 5 : 4;
+}
 
 template <class S, int TRAV, int STACK, int MODE, bool SMEM_TF>
 __global__ void __launch_bounds__(RD_MAX_THREADS, rd_min_blocks<TRAV, MODE>()) render_kernel(S sample, render_args a)
@@ -75,19 +81,38 @@ __global__ void __launch_bounds__(RD_MAX_THREADS, rd_min_blocks<TRAV, MODE>()) r
     const bool live = in_image && ess_ray_box(&r, lo, a.cam.dims, &t0, &t1);
     /* a tree leaf's samples: marched (TREE) or walked through the cells
      * inside the leaf's widened interval, clipped to the volume's (HYBRID,
-     * render.c's trace_tree with a grid) */
+     * render.c's trace_tree with a grid). The hybrid's walk of a leaf waits
+     * in `pend` for the next leaf, which may join it (ess_cuda_leaf_walk). */
+    ess_cuda_span pend = {0.0f, 0.0f, -1, 0};
     auto leaf = [&](float ta, float tb, float eps, int32_t k0, int32_t k1) -> int {
-        if constexpr (TRAV == TRAV_HYBRID) {
-            const float ea = __fsub_rn(ta, eps), eb = __fadd_rn(tb, eps);
-            return ess_cuda_walk_cells(sample, tf, a.m, a.g, r, t0, ea > t0 ? ea : t0, eb < t1 ? eb : t1, k0, k1,
-                                       acc, n);
-        } else {
+        if constexpr (TRAV == TRAV_HYBRID)
+            return ess_cuda_leaf_walk(sample, tf, a.m, a.g, r, t0, pend, ess_cuda_leaf_span(ta, tb, eps, t0, t1, k0, k1),
+                                      acc, n);
+        else
             return ess_cuda_march_range(sample, tf, a.m, r, t0, k0, k1, acc, n);
-        }
+    };
+    /* the last pending walk of a hybrid's lane or warp walk */
+    auto flush = [&]() {
+        if constexpr (TRAV == TRAV_HYBRID) ess_cuda_leaf_flush(sample, tf, a.m, a.g, r, t0, pend, acc, n);
     };
     if constexpr ((TRAV == TRAV_TREE || TRAV == TRAV_HYBRID) && MODE == TREE_WARP) {
         /* every lane of the warp takes part */
         ess_cuda_trace_tree_warp<STACK>(a.nodes, r, live, t0, t1, a.m.dt, leaf);
+        flush();
+    } else if constexpr (TRAV == TRAV_HYBRID && MODE == TREE_ONE) {
+        /* a tree of one leaf (launch_mode): the lane walk's steps for it,
+         * written out, without its stack, callback or span buffer */
+        if (live) {
+            ess_cuda_tree_ray w = ess_cuda_tree_ray_make(r, true, t0, t1, a.m.dt);
+            const ess_cuda_node root = ess_cuda_node_load(a.nodes, 0);
+            float ta, tb;
+            int32_t k0, k1;
+            if (ess_cuda_ray_box(r, w.inv, root.lo, root.hi, ta, tb)) {
+                ess_cuda_leaf_samples(w, ta, tb, k0, k1);
+                const ess_cuda_span s = ess_cuda_leaf_span(ta, tb, w.eps, t0, t1, k0, k1);
+                if (k1 > k0) ess_cuda_walk_cells(sample, tf, a.m, a.g, r, t0, s.from, s.to, k0, k1, acc, n);
+            }
+        }
     } else if constexpr (TRAV == TRAV_HYBRID && MODE == TREE_SPANS) {
         /* the lane walk's leaves first, as spans (launch_mode: at most
          * ESS_CUDA_SPANS leaves in the tree), then their cells in one loop */
@@ -95,8 +120,7 @@ __global__ void __launch_bounds__(RD_MAX_THREADS, rd_min_blocks<TRAV, MODE>()) r
             ess_cuda_span spans[ESS_CUDA_SPANS + 1];
             int count = 0;
             auto collect = [&](float ta, float tb, float eps, int32_t k0, int32_t k1) -> int {
-                const float ea = __fsub_rn(ta, eps), eb = __fadd_rn(tb, eps);
-                spans[count++] = ess_cuda_span{ea > t0 ? ea : t0, eb < t1 ? eb : t1, k0, k1};
+                ess_cuda_span_add(spans, count, ess_cuda_leaf_span(ta, tb, eps, t0, t1, k0, k1), a.g.join_gap);
                 return 0;
             };
             ess_cuda_trace_tree<STACK>(a.nodes, r, t0, t1, a.m.dt, collect);
@@ -106,9 +130,10 @@ __global__ void __launch_bounds__(RD_MAX_THREADS, rd_min_blocks<TRAV, MODE>()) r
     } else if (live) {
         if constexpr (TRAV == TRAV_GRID)
             ess_cuda_march_grid(sample, tf, a.m, a.g, r, t0, t1, acc, n);
-        else if constexpr (TRAV == TRAV_TREE || TRAV == TRAV_HYBRID)
+        else if constexpr (TRAV == TRAV_TREE || TRAV == TRAV_HYBRID) {
             ess_cuda_trace_tree<STACK>(a.nodes, r, t0, t1, a.m.dt, leaf);
-        else
+            flush();
+        } else
             ess_cuda_march_range(sample, tf, a.m, r, t0, 0, ess_lattice_first(t1, t0, a.m.dt), acc, n);
     }
     if (in_image) a.out[(size_t)py * a.cam.width + px] = make_float4(acc.r, acc.g, acc.b, acc.a);
@@ -136,11 +161,16 @@ static void launch_trav(ess_cuda_ctx *c, const S &s, const render_args &a)
  * (bench/RESULTS.md: 3x slower); its span walk instead (all of a ray's
  * leaves first, then their cells in one loop: 1.08x the lane walk's fps on
  * N-body 1024^3, H100), or the lane walk where the tree has more leaves
- * than the span buffer holds. ESSBENCH_CUDA_TREE overrides. */
+ * than the span buffer holds; a tree of one leaf (kd-shallow's of a sponge)
+ * needs neither the buffer nor the stack (TREE_ONE). ESSBENCH_CUDA_TREE
+ * overrides. */
 template <class S, int TRAV, int STACK>
 static void launch_mode(ess_cuda_ctx *c, const S &s, const render_args &a)
 {
-    int mode = c->tree_mode != TREE_AUTO ? c->tree_mode : TRAV == TRAV_HYBRID ? TREE_SPANS : TREE_WARP;
+    int mode = c->tree_mode != TREE_AUTO ? c->tree_mode
+               : TRAV != TRAV_HYBRID       ? TREE_WARP
+               : c->use_node_count == 1u   ? TREE_ONE
+                                           : TREE_SPANS;
     /* spans: hybrids whose every leaf fits the span buffer; trees keep
      * their default */
     if (mode == TREE_SPANS && (TRAV != TRAV_HYBRID || c->use_node_count > 2u * ESS_CUDA_SPANS - 1u))
@@ -149,6 +179,7 @@ static void launch_mode(ess_cuda_ctx *c, const S &s, const render_args &a)
     /* (a tree of at most 63 nodes is at most 32 high: the 64-entry stack) */
     else if constexpr (TRAV == TRAV_HYBRID && STACK == 64) {
         if (mode == TREE_SPANS) launch_trav<S, TRAV, STACK, TREE_SPANS>(c, s, a);
+        else if (mode == TREE_ONE) launch_trav<S, TRAV, STACK, TREE_ONE>(c, s, a);
         else launch_trav<S, TRAV, STACK, TREE_WARP>(c, s, a);
     } else launch_trav<S, TRAV, STACK, TREE_WARP>(c, s, a);
 }
@@ -380,6 +411,7 @@ ess_status ess_cuda_render(void *ctx, const ess_camera *cam, const ess_render_pa
         a.g.visible = c->d_use_visible;
         for (int i = 0; i < 3; i++) a.g.cells[i] = (int)c->use_cells[i];
         a.g.cell = (float)c->use_cell;
+        a.g.join_gap = ess_hybrid_join_gap(c->use_cell, rp->step);
     }
     if (trav == TRAV_TREE || trav == TRAV_HYBRID) a.nodes = c->d_use_nodes;
     char what[64];

@@ -101,6 +101,7 @@ struct ess_cuda_grid_view {
     const uint8_t *visible;
     int cells[3];
     float cell;          /* edge in voxels */
+    int32_t join_gap;    /* ess_hybrid_join_gap (the hybrid's walks) */
 };
 
 /* Grid traversal (doc/PARALLEL-WORK.md): the ray is cut at the cell planes into
@@ -243,15 +244,68 @@ __device__ __forceinline__ int ess_cuda_walk_cells(const S &sample, const TF &tf
 }
 
 /* A hybrid leaf's part of a ray: the walk from `from` to `to`, samples
- * [k_lo, k_hi); k_lo < 0 marks the end of a ray's spans. The walk needs no
- * clamp at k_hi: k_hi = first(to) (the leaf's first(tb + eps) capped at
- * first(t1), and first() is monotone), and no segment of the walk ends
- * beyond `to`, so none takes a sample at or past k_hi. The field is kept
- * for what a span is, not read. */
+ * [k_lo, k_hi); k_lo < 0 marks none (the end of a ray's spans). */
 struct ess_cuda_span {
     float from, to;
     int32_t k_lo, k_hi;
 };
+
+/* The span of a leaf the traversal gave (slab interval [ta, tb], new
+ * samples [k0, k1)): the interval widened by eps and clipped to the
+ * volume's [t0, t1] (src/backend_omp/render.c's trace_tree with a grid). */
+__device__ __forceinline__ ess_cuda_span ess_cuda_leaf_span(float ta, float tb, float eps, float t0, float t1,
+                                                          int32_t k0, int32_t k1)
+{
+    const float ea = __fsub_rn(ta, eps), eb = __fadd_rn(tb, eps);
+    return ess_cuda_span{ea > t0 ? ea : t0, eb < t1 ? eb : t1, k0, k1};
+}
+
+/* Extends span s (k_lo < 0: none) by the ray's next leaf when that leaf's
+ * samples begin at most `gap` lattice steps after s's end
+ * (ess_hybrid_join_gap): the two are then walked as one, as the OpenMP
+ * backend does. Returns whether it did. */
+__device__ __forceinline__ bool ess_cuda_span_join(ess_cuda_span &s, const ess_cuda_span &next, int32_t gap)
+{
+    if (s.k_lo < 0 || next.k_lo - s.k_hi > gap) return false;
+    if (next.to > s.to) s.to = next.to;
+    s.k_hi = next.k_hi;
+    return true;
+}
+
+/* The hybrid's lane and warp walks (tree.cuh) hand it a ray's leaves one
+ * by one: the walk of a leaf waits in `pend` (k_lo < 0: none) for the next
+ * leaf, which may join it; a leaf that does not starts the next walk once
+ * the pending one is walked. Returns 1 when the ray terminated (nothing is
+ * pending then). ess_cuda_leaf_flush walks the last one. */
+template <class S, class TF>
+__device__ __forceinline__ int ess_cuda_leaf_walk(const S &sample, const TF &tf, const ess_cuda_march &m,
+                                                  const ess_cuda_grid_view &g, const ess_ray &r, float t_enter,
+                                                  ess_cuda_span &pend, const ess_cuda_span &leaf, ess_cuda_acc &acc,
+                                                  uint32_t &n)
+{
+    if (ess_cuda_span_join(pend, leaf, g.join_gap)) return 0;
+    const int ended = pend.k_lo >= 0 && ess_cuda_walk_cells(sample, tf, m, g, r, t_enter, pend.from, pend.to,
+                                                           pend.k_lo, pend.k_hi, acc, n);
+    pend = leaf;
+    if (ended) pend.k_lo = -1;
+    return ended;
+}
+
+template <class S, class TF>
+__device__ __forceinline__ void ess_cuda_leaf_flush(const S &sample, const TF &tf, const ess_cuda_march &m,
+                                                    const ess_cuda_grid_view &g, const ess_ray &r, float t_enter,
+                                                    const ess_cuda_span &pend, ess_cuda_acc &acc, uint32_t &n)
+{
+    if (pend.k_lo >= 0) ess_cuda_walk_cells(sample, tf, m, g, r, t_enter, pend.from, pend.to, pend.k_lo, pend.k_hi, acc, n);
+}
+
+/* The span walk's collection of a ray's leaves: leaf joins the last span
+ * or becomes the next one (spans has room: see ESS_CUDA_SPANS). */
+__device__ __forceinline__ void ess_cuda_span_add(ess_cuda_span *spans, int &count, const ess_cuda_span &leaf,
+                                                  int32_t gap)
+{
+    if (!(count && ess_cuda_span_join(spans[count - 1], leaf, gap))) spans[count++] = leaf;
+}
 
 /* The most leaves the span walk takes (render.cu uses it for trees of at
  * most 2 * ESS_CUDA_SPANS - 1 nodes: a traversal reaches each leaf once). */
@@ -276,7 +330,7 @@ __device__ __forceinline__ int ess_cuda_walk_spans(const S &sample, const TF &tf
     float ta = s.from;
     for (;;) {
         bool done = false;
-        if (ess_cuda_cell_step(sample, tf, m, g, r, t_enter, X, Y, Z, ta, s.to, s.k_lo, INT32_MAX, acc, n, done))
+        if (ess_cuda_cell_step(sample, tf, m, g, r, t_enter, X, Y, Z, ta, s.to, s.k_lo, s.k_hi, acc, n, done))
             return 1;
         if (!done) continue;
         s = *++spans;

@@ -1,5 +1,7 @@
 /* Hybrid grids (paper §3.3): a shallow k-d tree with few leaves plus a
- * global grid of macro cells that the renderer walks inside each leaf.
+ * global grid of macro cells that the renderer walks inside each leaf
+ * (leaves that follow one another along a ray within a cell's worth of
+ * samples in one walk: ess_hybrid_join_gap, render.c).
  *
  * Both parts come from one occupancy, the SVT bricks of the k-d builder: a
  * cell is visible iff at least one voxel region inside it is occupied. The

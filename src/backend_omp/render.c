@@ -187,12 +187,24 @@ static void trace_grid(const omp_ctx *c, march_fn march, const ess_grid *g, cons
  * in a transparent region and adds nothing. */
 #define TREE_STACK 256
 
+/* A hybrid leaf's part of a ray, walked through the grid cells: from `from`
+ * to `to`, samples [k_lo, k_hi); k_lo < 0: none yet. */
+typedef struct leaf_walk {
+    float from, to;
+    int32_t k_lo, k_hi;
+} leaf_walk;
+
 /* With a grid (hybrid), a leaf is not marched whole: the cells inside it
- * are walked and only the visible ones marched. */
+ * are walked and only the visible ones marched. Consecutive leaves whose
+ * samples lie at most ess_hybrid_join_gap apart are walked as one (the
+ * pending walk grows until a leaf comes too far after it), as the CUDA
+ * backend's walks do. */
 static void trace_tree(const omp_ctx *c, march_fn march, const ess_hierarchy *h, const ess_grid *g,
                        const ess_ray *r, float t0, float t1, float dt, float ert, accum *acc)
 {
     if (h->count == 0) return;
+    leaf_walk pend = {0.0f, 0.0f, -1, 0};
+    const int32_t gap = g ? ess_hybrid_join_gap(g->cell, dt) : 0;
     struct { uint32_t node; float ta; } stack[TREE_STACK];
     const float eps = 1e-4f * dt;
     int32_t cursor = 0;
@@ -222,7 +234,15 @@ static void trace_tree(const omp_ctx *c, march_fn march, const ess_hierarchy *h,
             cursor = k1;
             if (g) {
                 float from = ta - eps > t0 ? ta - eps : t0, to = tb + eps < t1 ? tb + eps : t1;
-                if (walk_cells(c, march, g, r, t0, from, to, k0, k1, dt, ert, acc)) return;
+                if (pend.k_lo >= 0 && k0 - pend.k_hi <= gap) {
+                    if (to > pend.to) pend.to = to;
+                    pend.k_hi = k1;
+                    continue;
+                }
+                if (pend.k_lo >= 0 &&
+                    walk_cells(c, march, g, r, t0, pend.from, pend.to, pend.k_lo, pend.k_hi, dt, ert, acc))
+                    return;
+                pend = (leaf_walk){from, to, k0, k1};
             } else if (march(c, r, t0, dt, ert, k0, k1, acc)) {
                 return;
             }
@@ -250,6 +270,7 @@ static void trace_tree(const omp_ctx *c, march_fn march, const ess_hierarchy *h,
             sp++;
         }
     }
+    if (pend.k_lo >= 0) walk_cells(c, march, g, r, t0, pend.from, pend.to, pend.k_lo, pend.k_hi, dt, ert, acc);
 }
 
 ess_status omp_render(void *ctx, const ess_camera *cam, const ess_render_params *rp, float *rgba,

@@ -31,14 +31,15 @@ for s in ${KP_SETS:-nbody256 menger729}; do
             "$ESS" run --backend cuda --volume "$vol" --tf "$tf" --structure "$st" --size 64x64 --frames 1 \
             >"$csv" 2>"$OUT/ncu-$s-$st.err" || echo "KPROF $s $st ncu failed: $(tail -2 "$OUT/ncu-$s-$st.err")"
         # the CSV's "Kernel Name", "Metric Unit" and "Metric Value" columns
+        # (the header follows ncu's own lines)
         awk -F'","' -v set="$s" -v st="$st" '
-            NR == 1 { for (i = 1; i <= NF; i++) { gsub(/"/, "", $i)
+            !kn && /"Kernel Name"/ { for (i = 1; i <= NF; i++) { gsub(/"/, "", $i)
                           if ($i == "Kernel Name") kn = i; if ($i == "Metric Unit") mu = i; if ($i == "Metric Value") mv = i }
                       next }
             kn && mv && $0 ~ /gpu__time_duration/ {
                 k = $kn; sub(/\(.*/, "", k); sub(/.* /, "", k); sub(/<.*/, "", k)
                 v = $mv; gsub(/[",]/, "", v); u = $mu
-                v *= u ~ /^ms/ ? 1e6 : u ~ /^us/ ? 1e3 : u ~ /^(s|second)$/ ? 1e9 : u ~ /^usecond/ ? 1e3 : u ~ /^msecond/ ? 1e6 : 1
+                v *= u ~ /^(ms|msecond)$/ ? 1e6 : u ~ /^(us|usecond)$/ ? 1e3 : u ~ /^(s|second)$/ ? 1e9 : 1
                 n[k]++; sum[k] += v; if (v > mx[k]) mx[k] = v; if (k ~ /^kp_/) kp += v }
             END { for (k in n) printf "KPROF %s %s %s launches=%d sum_us=%.1f max_us=%.1f\n", set, st, k, n[k], sum[k] / 1000, mx[k] / 1000
                   printf "KPROF %s %s kp_all sum_us=%.1f\n", set, st, kp / 1000 }' "$csv" | sort

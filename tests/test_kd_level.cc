@@ -44,6 +44,7 @@ struct cells {
 struct params {
     int N, deep;
     uint64_t mls3;
+    uint32_t small = KP_SMALL;   /* kp_small's threshold */
 };
 
 static void cell_box(const cells &C, size_t i, ess_kd_box *b)
@@ -124,6 +125,7 @@ static std::vector<ess_node> level_build(cells C, const params &P, level_stats *
     kp_level L;
     memset(&L, 0, sizeof L);
     L.N = P.N;
+    L.small = P.small;
     L.deep = P.deep;
     L.mls3 = P.mls3;
     L.out_cap = (uint32_t)out.size();
@@ -148,7 +150,7 @@ static std::vector<ess_node> level_build(cells C, const params &P, level_stats *
     root.halts = ess_kd_halts(L.root_vol, 1, P.deep, L.root_vol);
     std::vector<kp_node> nodes(1, root);
     std::vector<uint32_t> node_of(n, 0u);
-    kp_head h = {1u, n, 0u, 0u, (uint32_t)kp_big(root, P.N), 0u};
+    kp_head h = {1u, n, 0u, 0u, (uint32_t)kp_big(root, P.N, P.small), 0u};
     while (h.count) {
         L.count = h.count;
         L.cells = h.cells;
@@ -161,7 +163,7 @@ static std::vector<ess_node> level_build(cells C, const params &P, level_stats *
         for (auto &s : slots) ess_kd_box_clear(&s);
         for (uint32_t i = 0; i < h.cells; i++) {
             const kp_node &m = nodes[node_of[i]];
-            if (m.halts || kp_small(m, P.N)) continue;
+            if (m.halts || kp_small(m, P.N, P.small)) continue;
             int32_t c[3];
             kd_cell_of(C.keys[i], c);
             ess_kd_box b;
@@ -173,13 +175,13 @@ static std::vector<ess_node> level_build(cells C, const params &P, level_stats *
         }
         /* the header's count of nodes the reduce folds (emit's) */
         uint32_t big = 0;
-        for (uint32_t j = 0; j < h.count; j++) big += (uint32_t)kp_big(nodes[j], P.N);
+        for (uint32_t j = 0; j < h.count; j++) big += (uint32_t)kp_big(nodes[j], P.N, P.small);
         assert_int_equal(h.big, big);
         std::vector<ess_kd_choice> dec(h.count);
         for (uint32_t j = 0; j < h.count; j++) {
-            if (!nodes[j].halts) (kp_small(nodes[j], P.N) ? st->small_nodes : st->slot_nodes)++;
-            if (!nodes[j].halts && kp_small(nodes[j], P.N)) check_lane_shares(nodes[j], C);
-            kp_choose_node(nodes.data(), j, C.keys.data(), C.boxes.data(), slots.data(), P.N, dec.data());
+            if (!nodes[j].halts) (kp_small(nodes[j], P.N, P.small) ? st->small_nodes : st->slot_nodes)++;
+            if (!nodes[j].halts && kp_small(nodes[j], P.N, P.small)) check_lane_shares(nodes[j], C);
+            kp_choose_node(nodes.data(), j, C.keys.data(), C.boxes.data(), slots.data(), P.N, P.small, dec.data());
         }
         /* choose leaves the slots empty for the next level */
         for (const auto &s : slots) assert_true(ess_kd_box_empty(&s));
@@ -318,6 +320,9 @@ static void test_level_loop_matches_recursion(void **state)
         {4, 1, 32ull * 32 * 32},      /* kd-mls32 */
         {2, 1, 32ull * 32 * 32},      /* small path, fewest bins */
         {8, 1, 32ull * 32 * 32},      /* slot path only (bins > 4) */
+        {4, 1, 32ull * 32 * 32, 0},   /* slot path only (no small nodes: ESSBENCH_CUDA_KD_SMALL=0) */
+        {4, 1, 32ull * 32 * 32, 1024},/* small nodes of up to 1024 cells */
+        {3, 0, 0, 256},               /* kd-shallow, odd bins, up to 256 */
     };
     level_stats st;
     int cases = 0;

@@ -76,6 +76,7 @@ typedef struct ess_cuda_lbvh {
  * freed by destroy (ess_cuda_free_kd). Every build recomputes the cells, so
  * nothing here outlives a build in meaning, only in allocation. */
 #define ESS_CUDA_KD_EVENTS 4
+#define ESS_CUDA_KD_SMALL 64      /* the default small-node threshold (kd_level.cuh's KP_SMALL) */
 typedef struct ess_cuda_kd {
     /* kd_cells.cu: the non-empty 8^3 macro cells, sorted by Morton code:
      * keys[cur] (codes) and boxes[cur] (packed cell-local tight boxes); the
@@ -121,6 +122,7 @@ typedef struct ess_cuda_ctx {
     int smem_tf;               /* TF alpha pairs in shared memory where they fit */
     int tree_mode;             /* TREE_AUTO, TREE_LANE, TREE_WARP or TREE_SPANS */
     int classify_packed;       /* uint8: the four-voxels-per-thread kernel */
+    unsigned kd_small;         /* cells: the parallel k-d builder's small nodes (kd_level.cuh's kp_small) */
     int kd_pdl;                /* the parallel k-d builder's level kernels by programmatic
                                   dependent launch: 1 yes, 0 no (also ESSBENCH_CUDA_KD_NO_PDL=1),
                                   -1 not decided yet (kd_parallel.cu, at the first build) */

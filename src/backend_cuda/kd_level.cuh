@@ -12,7 +12,7 @@
 #include "essbench/kd_rule.h"
 #include "kd_cell.cuh"
 
-#define KP_SMALL 64                  /* cells: a node of at most this many is reduced in choose */
+#define KP_SMALL 64                  /* cells: by default a node of at most this many is reduced in choose */
 #define KP_SMALL_SLOTS 5             /* slots an axis the small path keeps in registers (bins <= 4) */
 #ifdef __CUDA_ARCH__
 #define KP_UNROLL _Pragma("unroll") /* host code (KD_HD) compiles too, where gcc has no such pragma */
@@ -46,13 +46,14 @@ KD_HD ess_kd_box *kp_slots_of(ess_kd_box *slots, uint32_t j, int N)
     return slots + (size_t)(j / G) * (3 * ESS_KD_MAX_SLOTS) + (size_t)(j % G) * (size_t)(N + 1);
 }
 
-/* A node whose slots its choose thread fills itself, from its few cells
- * held in registers: no atomics, no slot memory to read and clear. The
- * reduce leaves its cells alone. */
-KD_HD int kp_small(const kp_node &n, int N) { return N < KP_SMALL_SLOTS && n.seg_count <= KP_SMALL; }
+/* A node whose slots its choose warp fills itself, from its cells (at
+ * most small: the build's threshold, KP_SMALL unless
+ * ESSBENCH_CUDA_KD_SMALL says otherwise) held in registers: no atomics,
+ * no slot memory to read and clear. The reduce leaves its cells alone. */
+KD_HD int kp_small(const kp_node &n, int N, uint32_t small) { return N < KP_SMALL_SLOTS && n.seg_count <= small; }
 
 /* A node whose cells the reduce folds into its slots. */
-KD_HD int kp_big(const kp_node &n, int N) { return !n.halts && !kp_small(n, N); }
+KD_HD int kp_big(const kp_node &n, int N, uint32_t small) { return !n.halts && !kp_small(n, N, small); }
 
 /* A small node's slots (kp_small), s[a * KP_SMALL_SLOTS + t]: the unions
  * by slot of the boxes of its cells first, first + step, ... (all of them
@@ -113,11 +114,11 @@ KD_HD ess_kd_choice kp_choose_slots(const kp_node *nodes, uint32_t j, ess_kd_box
 /* Node j's decision (returned: whether it splits); its slots are left
  * empty for the next level. */
 KD_HD int kp_choose_node(const kp_node *nodes, uint32_t j, const uint64_t *keys, const uint32_t *boxes,
-                         ess_kd_box *slots, int N, ess_kd_choice *dec)
+                         ess_kd_box *slots, int N, uint32_t small, ess_kd_choice *dec)
 {
     const kp_node *n = &nodes[j];
     ess_kd_choice ch;
-    if (!n->halts && kp_small(*n, N)) {
+    if (!n->halts && kp_small(*n, N, small)) {
         ess_kd_box s[3 * KP_SMALL_SLOTS];
         kp_small_slots(n, keys, boxes, 0, 1, s);
         ch = ess_kd_choose_in(&n->plan, n->lo, n->hi, s, KP_SMALL_SLOTS);
@@ -148,6 +149,7 @@ struct kp_level {
     uint32_t count, cells, base;   /* this level's header */
     uint32_t out_cap, next_cap;    /* nodes the output and the next level's records hold */
     int N, deep;
+    uint32_t small;                /* kp_small's threshold */
     uint64_t mls3, root_vol;
 };
 
@@ -199,7 +201,7 @@ KD_HD int kp_emit_node(const kp_level &L, const kp_node *nodes, const ess_kd_cho
         m.seg_begin = s ? le + rb : lb + rb;
         m.seg_count = s ? re - rb : le - lb;
         m.pad = 0;
-        *big += (uint32_t)kp_big(m, L.N);
+        *big += (uint32_t)kp_big(m, L.N, L.small);
         next[child[j] + (uint32_t)s] = m;
     }
     return 0;

@@ -16,7 +16,8 @@
  *            lanes' last boxes are first united per (node, slot) across
  *            the warp (match and reduce) and flushed once each. No
  *            shared memory: the cost does not grow with --bins. Cells of
- *            small nodes (kp_small: at most KP_SMALL cells, bins <= 4) are
+ *            small nodes (kp_small: at most KP_SMALL cells by default,
+ *            ESSBENCH_CUDA_KD_SMALL otherwise; bins <= 4) are
  *            left to choose; a level without other nodes to split (the
  *            header's big count, from emit) returns at once.
  *   choose   a warp per node: a small node's lanes unite its cells'
@@ -91,6 +92,7 @@
 #include "kd_level.cuh"
 
 #define KP_THREADS 256
+static_assert(KP_SMALL == ESS_CUDA_KD_SMALL, "the small-node threshold's default");
 #define KP_K 8                       /* cells per lane of the reduce */
 #define KP_CH (32 * KP_K)            /* cells per warp of the reduce */
 #define KP_NONE 0xffffffffu
@@ -136,7 +138,7 @@ static size_t kp_slot_boxes(uint32_t count, int N)
 
 __global__ void __launch_bounds__(KP_THREADS, 3)
     kp_reduce_kernel(const uint64_t *keys, const uint32_t *boxes, const uint32_t *node_of, const kp_head *h,
-                     const kp_node *nodes, ess_kd_box *slots, int N)
+                     const kp_node *nodes, ess_kd_box *slots, int N, uint32_t small)
 {
     kp_after_previous();   /* before reading the header */
     /* a level of small nodes and leaves only: choose does it all */
@@ -158,7 +160,7 @@ __global__ void __launch_bounds__(KP_THREADS, 3)
         const uint32_t j = node_of[i];
         if (j != cj) {
             cj = j;
-            halts = nodes[j].halts || kp_small(nodes[j], N);
+            halts = nodes[j].halts || kp_small(nodes[j], N, small);
             plan = nodes[j].plan;
         }
         if (halts) continue;
@@ -286,7 +288,8 @@ __device__ __forceinline__ void kp_warp_slots(ess_kd_box *s)
  * a node with slots is lane 0's alone. */
 __global__ void __launch_bounds__(KP_THREADS, 2)
     kp_choose_kernel(const kp_node *nodes, const kp_head *h, const uint64_t *keys, const uint32_t *boxes,
-                     ess_kd_box *slots, int N, ess_kd_choice *dec, uint32_t *node_part, uint32_t parts)
+                     ess_kd_box *slots, int N, uint32_t small, ess_kd_choice *dec, uint32_t *node_part,
+                     uint32_t parts)
 {
     kp_after_previous();
     uint32_t lo, hi, sum = 0;
@@ -295,7 +298,7 @@ __global__ void __launch_bounds__(KP_THREADS, 2)
     for (uint32_t j = lo + (threadIdx.x >> 5); j < hi; j += KP_THREADS / 32) {
         const kp_node *n = &nodes[j];
         int split = 0;
-        if (!n->halts && kp_small(*n, N)) {
+        if (!n->halts && kp_small(*n, N, small)) {
             ess_kd_box s[3 * KP_SMALL_SLOTS];
             kp_small_slots(n, keys, boxes, lane, 32, s);
             kp_warp_slots(s);
@@ -521,6 +524,7 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     kp_level L;
     memset(&L, 0, sizeof L);
     L.N = N;
+    L.small = c->kd_small;
     L.deep = p->halt == ESS_HALT_DEEP;
     L.mls3 = (uint64_t)p->mls * p->mls * p->mls;
 
@@ -571,7 +575,7 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     root.parent = UINT32_MAX;
     root.depth = 1;
     root.halts = ess_kd_halts(L.root_vol, 1, L.deep, L.root_vol);
-    const kp_head root_head = {1u, (uint32_t)n, 0u, 0u, (uint32_t)kp_big(root, N), 0u};
+    const kp_head root_head = {1u, (uint32_t)n, 0u, 0u, (uint32_t)kp_big(root, N, L.small), 0u};
     ESS_CU(err, ess_cuda_copy(c, K->d_lvl[0], &root, sizeof root, cudaMemcpyHostToDevice), "cudaMemcpyAsync(cuda kd root)");
     ESS_CU(err, cudaMemsetAsync(W.heads, 0, sizeof(kp_head) * KP_HEADS, c->stream), "cudaMemsetAsync(cuda kd headers)");
     ESS_CU(err, ess_cuda_copy(c, &W.heads[1], &root_head, sizeof root_head, cudaMemcpyHostToDevice),
@@ -626,10 +630,11 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
             const uint32_t *node_of = W.node_of[cn];
             L.next_cap = bound[k + 1];
             if (big) {
-                kp_launch(pdl, rblocks, s, kp_reduce_kernel, keys, boxes, node_of, h, nodes, slots, N);
+                kp_launch(pdl, rblocks, s, kp_reduce_kernel, keys, boxes, node_of, h, nodes, slots, N, L.small);
                 ESS_CU_LAUNCH(err, "cuda kd parallel reduce kernel");
             }
-            kp_launch(pdl, parts, s, kp_choose_kernel, nodes, h, keys, boxes, slots, N, dec, W.node_part, parts);
+            kp_launch(pdl, parts, s, kp_choose_kernel, nodes, h, keys, boxes, slots, N, L.small, dec,
+                      W.node_part, parts);
             ESS_CU_LAUNCH(err, "cuda kd parallel choose kernel");
             kp_launch(pdl, parts, s, kp_child_kernel, h, dec, W.node_part, child, keys, node_of, W.cell_part, parts);
             ESS_CU_LAUNCH(err, "cuda kd parallel child kernel");

@@ -482,13 +482,13 @@ static void test_builders_agree(void **state)
 /* A volume of many cells: every kernel is many blocks wide, the levels are
  * wide, and the output and level arrays grow during the build. The
  * parallel builder also with other small-node thresholds
- * (ESSBENCH_CUDA_KD_SMALL: 0, every node's slots by the reduce; 256 and
- * 1024, more nodes chosen from their cells by a warp). */
+ * (ESSBENCH_CUDA_KD_SMALL: 0, every node's slots by the reduce; 64, the
+ * old default; 1024, more nodes chosen from their cells by a warp). */
 static void test_large(void **state)
 {
     (void)state;
     const ess_backend_v1 *gpu = cuda_or_skip();
-    static const char *smalls[] = {"0", "256", "1024"};
+    static const char *smalls[] = {"0", "64", "1024"};
     static const vol_case big[] = {
         {{203, 150, 121}, ESS_VOXEL_U8, PATTERN_BLOBS, 0, 0, 0.6},
         {{160, 130, 97}, ESS_VOXEL_U8, PATTERN_NOISE, 0, 0, 0.995},

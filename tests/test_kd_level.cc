@@ -322,7 +322,7 @@ static void test_level_loop_matches_recursion(void **state)
         {8, 1, 32ull * 32 * 32},      /* slot path only (bins > 4) */
         {4, 1, 32ull * 32 * 32, 0},   /* slot path only (no small nodes: ESSBENCH_CUDA_KD_SMALL=0) */
         {4, 1, 32ull * 32 * 32, 1024},/* small nodes of up to 1024 cells */
-        {3, 0, 0, 256},               /* kd-shallow, odd bins, up to 256 */
+        {3, 0, 0, 64},                /* kd-shallow, odd bins, up to 64 */
     };
     level_stats st;
     int cases = 0;

@@ -12,7 +12,9 @@
 #include "essbench/kd_rule.h"
 #include "kd_cell.cuh"
 
-#define KP_SMALL 64                  /* cells: by default a node of at most this many is reduced in choose */
+/* cells: by default a node of at most this many is reduced in choose;
+ * 256 took 3-8 % off the split of 64 (bench/RESULTS.md, ninth session) */
+#define KP_SMALL 256
 #define KP_SMALL_SLOTS 5             /* slots an axis the small path keeps in registers (bins <= 4) */
 #ifdef __CUDA_ARCH__
 #define KP_UNROLL _Pragma("unroll") /* host code (KD_HD) compiles too, where gcc has no such pragma */

@@ -283,7 +283,7 @@ __device__ __forceinline__ void kp_warp_slots(ess_kd_box *s)
 /* choose, a warp per node, and the chunk's child count (0 or 2 a node)
  * into node_part. A small node's cells are shared by the warp's lanes
  * (lane l takes l, l + 32) and their slot boxes united across the warp:
- * one thread walking up to KP_SMALL cells in turn was most of a level's
+ * one thread walking up to 64 cells in turn was most of a level's
  * time on small volumes (bench/RESULTS.md, fifth session). Lane 0 decides;
  * a node with slots is lane 0's alone. */
 __global__ void __launch_bounds__(KP_THREADS, 2)

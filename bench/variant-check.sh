@@ -5,10 +5,12 @@
 # test: nothing here passes or fails on a time.
 #
 # Made here, before the call: scripts/carry-debs.sh (.carry/debs, .carry/bin)
-# and .carry/v/$VARIANT.tar, the variant's tree, e.g. for the pending patch
-#   mkdir -p .carry/v && git worktree add /tmp/pv HEAD && git -C /tmp/pv apply bench/pending/exp13.patch &&
-#   (cd /tmp/pv && tar -cf "$OLDPWD/.carry/v/exp13.tar" --exclude=.git .)
-# Then one call with carry [".carry"]: `bash bench/variant-check.sh $OUT PHASE`.
+# and .carry/v/$VARIANT.tar, the variant's tree (no build/), e.g. for a branch
+#   mkdir -p .carry/v && git worktree add /tmp/pv BRANCH &&
+#   (cd /tmp/pv && tar -cf "$OLDPWD/.carry/v/BRANCH.tar" --exclude=.git --exclude=./build .)
+# (a patch: git worktree add /tmp/pv REV && git -C /tmp/pv apply P.patch).
+# Then one call with carry [".carry"]:
+#   VARIANT=BRANCH bash bench/variant-check.sh $OUT PHASE
 #
 # PHASE test: both trees built side by side (scripts/device-check.sh), the
 #   variant's every unit-test binary with the GPU tests on, then this
@@ -23,8 +25,8 @@
 #   phases), split, nodes and the build's total_ms.
 # PHASE short / tiny: test and bench in one call for 9 / 6 minutes of device
 #   time (fewer tests, sets and repetitions).
-# Environment: VARIANT (exp13; none: this checkout alone, its tests, its
-#   A/B against itself); KD_VARIANT_ENVS, the variant's other kd-mls32 runs
+# Environment: VARIANT (the tar's name; none, the default: this checkout
+#   alone, its tests, its A/B against itself); KD_VARIANT_ENVS, the variant's other kd-mls32 runs
 #   as label:ASSIGNMENT (default nopdl:ESSBENCH_CUDA_KD_NO_PDL=1
 #   notail:ESSBENCH_CUDA_KD_TAIL=0; a variant that lacks a knob ignores it);
 #   VC_SETS, VC_ONLY (the phase's data sets, the variant's tests), VC_AB=0
@@ -34,7 +36,7 @@ set -uo pipefail
 OUT=${1:?usage: bench/variant-check.sh OUTDIR test|bench|short|tiny}
 PHASE=${2:-test}
 cd "$(dirname "$0")/.."
-VARIANT=${VARIANT:-exp13}
+VARIANT=${VARIANT:-none}
 KD_VARIANT_ENVS=${KD_VARIANT_ENVS:-nopdl:ESSBENCH_CUDA_KD_NO_PDL=1 notail:ESSBENCH_CUDA_KD_TAIL=0}
 T=/tmp/variant-check
 V=/tmp/variant/$VARIANT

@@ -76,7 +76,6 @@ typedef struct ess_cuda_lbvh {
  * freed by destroy (ess_cuda_free_kd). Every build recomputes the cells, so
  * nothing here outlives a build in meaning, only in allocation. */
 #define ESS_CUDA_KD_EVENTS 4
-#define ESS_CUDA_KD_SMALL 256     /* the default small-node threshold (kd_level.cuh's KP_SMALL) */
 typedef struct ess_cuda_kd {
     /* kd_cells.cu: the non-empty 8^3 macro cells, sorted by Morton code:
      * keys[cur] (codes) and boxes[cur] (packed cell-local tight boxes); the

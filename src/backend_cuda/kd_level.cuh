@@ -48,10 +48,10 @@ KD_HD ess_kd_box *kp_slots_of(ess_kd_box *slots, uint32_t j, int N)
     return slots + (size_t)(j / G) * (3 * ESS_KD_MAX_SLOTS) + (size_t)(j % G) * (size_t)(N + 1);
 }
 
-/* A node whose slots its choose warp fills itself, from its cells (at
- * most small: the build's threshold, KP_SMALL unless
- * ESSBENCH_CUDA_KD_SMALL says otherwise) held in registers: no atomics,
- * no slot memory to read and clear. The reduce leaves its cells alone. */
+/* A node of at most small cells (the build's threshold: KP_SMALL unless
+ * ESSBENCH_CUDA_KD_SMALL says otherwise), whose choose warp fills its
+ * slots itself, in registers, from its cells: no atomics, no slot memory
+ * to read and clear. The reduce leaves its cells alone. */
 KD_HD int kp_small(const kp_node &n, int N, uint32_t small) { return N < KP_SMALL_SLOTS && n.seg_count <= small; }
 
 /* A node whose cells the reduce folds into its slots. */

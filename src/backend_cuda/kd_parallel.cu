@@ -92,7 +92,6 @@
 #include "kd_level.cuh"
 
 #define KP_THREADS 256
-static_assert(KP_SMALL == ESS_CUDA_KD_SMALL, "the small-node threshold's default");
 #define KP_K 8                       /* cells per lane of the reduce */
 #define KP_CH (32 * KP_K)            /* cells per warp of the reduce */
 #define KP_NONE 0xffffffffu

@@ -7,8 +7,13 @@
 # (--cache-control none --clock-control none), summed per kernel name: a
 # `KPROF set struct kernel launches=N sum_us=S max_us=M` line each and a
 # `KPROF set struct all sum_us=S` line, so that the split (events around
-# the levels) can be set beside its kernels' own time. Expects build/ made
-# and ESSBENCH_CUDA_* knobs pass through.
+# the levels) can be set beside its kernels' own time. KP_DETAIL=REGEX
+# also profiles the kernels matching REGEX (e.g. 'kp_reduce|kp_choose') in
+# one more build with ncu's stall, throughput, memory and source sections,
+# into detail-SET-STRUCT.txt (every launch's details) and, where this ncu
+# can print it, detail-SET-STRUCT-sass.csv (the SASS with its stall
+# samples; build with NVCC="nvcc -lineinfo" to see the source lines too).
+# Expects build/ made and ESSBENCH_CUDA_* knobs pass through.
 set -uo pipefail
 OUT=${1:?usage: bench/kd-profile.sh OUTDIR}
 ESS=build/essbench
@@ -43,5 +48,15 @@ for s in ${KP_SETS:-nbody256 menger729}; do
                 n[k]++; sum[k] += v; if (v > mx[k]) mx[k] = v; if (k ~ /^kp_/) kp += v }
             END { for (k in n) printf "KPROF %s %s %s launches=%d sum_us=%.1f max_us=%.1f\n", set, st, k, n[k], sum[k] / 1000, mx[k] / 1000
                   printf "KPROF %s %s kp_all sum_us=%.1f\n", set, st, kp / 1000 }' "$csv" | sort
+        [ -n "${KP_DETAIL:-}" ] || continue
+        rep=$OUT/detail-$s-$st
+        "$NCU" --clock-control none --cache-control none -k "regex:$KP_DETAIL" --section SpeedOfLight \
+            --section WarpStateStats --section SchedulerStats --section MemoryWorkloadAnalysis --section Occupancy \
+            --section LaunchStats --section SourceCounters --import-source yes -f -o "$rep" \
+            "$ESS" run --backend cuda --volume "$vol" --tf "$tf" --structure "$st" --size 64x64 --frames 1 \
+            >"$rep.log" 2>&1 || echo "KPROF $s $st detail failed: $(tail -2 "$rep.log")"
+        "$NCU" -i "$rep.ncu-rep" --page details >"$rep.txt" 2>&1
+        "$NCU" -i "$rep.ncu-rep" --page source --csv --print-source sass >"$rep-sass.csv" 2>&1 ||
+            echo "KPROF $s $st: no source page ($(head -c 200 "$rep-sass.csv"))"
     done
 done

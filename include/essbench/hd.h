@@ -10,4 +10,13 @@
 #define ESS_HD static inline
 #endif
 
+/* Full unrolling of a loop of a trip count known at compile time, in CUDA
+ * device code (gcc has no such pragma for C; the host loops stay as they
+ * are). */
+#if defined(__CUDA_ARCH__)
+#define ESS_UNROLL _Pragma("unroll")
+#else
+#define ESS_UNROLL
+#endif
+
 #endif

@@ -190,9 +190,14 @@ typedef struct ess_kd_choice {
 
 /* The decision from a node's slot boxes slots[a * stride + s] (s = 0..N on
  * every axis, stride > N; a slot holding no cell is empty). Halting is the
- * caller's (ess_kd_halts), before the reduction. */
-ESS_HD ess_kd_choice ess_kd_choose_in(const ess_kd_plan *p, const int32_t lo[3], const int32_t hi[3],
-                                      const ess_kd_box *slots, int stride)
+ * caller's (ess_kd_halts), before the reduction. nmax >= N bounds the loops:
+ * a CUDA caller whose slots are a register array passes a constant, so that
+ * the loops unroll and every index is known at compile time (a slot array
+ * indexed at run time, or a pointer that picks the left or the right box,
+ * puts them in local memory: most of the choose kernel's time on the GPU).
+ * The unions go into L or R by a branch on the slot, for the same reason. */
+ESS_HD ess_kd_choice ess_kd_choose_upto(const ess_kd_plan *p, const int32_t lo[3], const int32_t hi[3],
+                                        const ess_kd_box *slots, int stride, int nmax)
 {
     ess_kd_choice ch;
     ch.split = 0;
@@ -202,13 +207,31 @@ ESS_HD ess_kd_choice ess_kd_choose_in(const ess_kd_plan *p, const int32_t lo[3],
     uint64_t best = 0;
     int found = 0;
     const int N = p->bins;
+    /* the middle cut's sides, gathered on the way: slots up to the split
+     * bin's lower half are left (taken in the loop over the axes, where the
+     * axis is known at compile time once it unrolls) */
+    ess_kd_box ML, MR;
+    ess_kd_box_clear(&ML);
+    ess_kd_box_clear(&MR);
+ESS_UNROLL
     for (int a = 0; a < 3; a++) {
         const ess_kd_box *s = slots + a * stride;
         const int nslots = N + (a == p->cut_axis);
         /* the bin holding the middle cut (its cell's bin) splits in two */
         const int q = a == p->cut_axis ? ess_kd_bin(p->r[a], p->cut_cell, N) : N;
+        if (a == p->cut_axis) {
+ESS_UNROLL
+            for (int t = 0; t <= nmax; t++) {
+                if (t > N) break;
+                if (ess_kd_box_empty(&s[t])) continue;
+                if (t <= q) ess_kd_box_union(&ML, &s[t]);
+                else ess_kd_box_union(&MR, &s[t]);
+            }
+        }
         int32_t prev = -1;
-        for (int i = 1; i < N; i++) {
+ESS_UNROLL
+        for (int i = 1; i < nmax; i++) {
+            if (i >= N) break;
             const int32_t k = ess_kd_candidate(p->r[a], i, N);
             /* a plane met again (the bins between hold no column, so no
              * cell) has the same sides and cannot win under the strict <:
@@ -219,9 +242,12 @@ ESS_HD ess_kd_choice ess_kd_choose_in(const ess_kd_plan *p, const int32_t lo[3],
             ess_kd_box L, R;
             ess_kd_box_clear(&L);
             ess_kd_box_clear(&R);
-            for (int t = 0; t < nslots; t++) {
+ESS_UNROLL
+            for (int t = 0; t <= nmax; t++) {
+                if (t >= nslots) break;
                 if (ess_kd_box_empty(&s[t])) continue;
-                ess_kd_box_union(t < first_right ? &L : &R, &s[t]);
+                if (t < first_right) ess_kd_box_union(&L, &s[t]);
+                else ess_kd_box_union(&R, &s[t]);
             }
             if (ess_kd_box_empty(&L) || ess_kd_box_empty(&R)) continue;
             const uint64_t cost = ess_kd_volume(L.lo, L.hi) + ess_kd_volume(R.lo, R.hi);
@@ -241,24 +267,20 @@ ESS_HD ess_kd_choice ess_kd_choose_in(const ess_kd_plan *p, const int32_t lo[3],
     }
     ch.axis = -1;
     if (p->cut_axis < 0) return ch;
-    /* the middle cut: slots up to the split bin's lower half are left */
-    const int a = p->cut_axis;
-    const ess_kd_box *s = slots + a * stride;
-    const int q = ess_kd_bin(p->r[a], p->cut_cell, N);
-    ess_kd_box L, R;
-    ess_kd_box_clear(&L);
-    ess_kd_box_clear(&R);
-    for (int t = 0; t <= N; t++) {
-        if (ess_kd_box_empty(&s[t])) continue;
-        ess_kd_box_union(t <= q ? &L : &R, &s[t]);
-    }
-    if (ess_kd_box_empty(&L) || ess_kd_box_empty(&R)) return ch; /* cannot happen for a tight box */
+    if (ess_kd_box_empty(&ML) || ess_kd_box_empty(&MR)) return ch; /* cannot happen for a tight box */
     ch.split = 1;
-    ch.axis = a;
+    ch.axis = p->cut_axis;
     ch.plane = p->cut_cell << ESS_KD_CELL_LOG;
-    ch.child[0] = L;
-    ch.child[1] = R;
+    ch.child[0] = ML;
+    ch.child[1] = MR;
     return ch;
+}
+
+/* The same with its loops bounded by the node's own bins. */
+ESS_HD ess_kd_choice ess_kd_choose_in(const ess_kd_plan *p, const int32_t lo[3], const int32_t hi[3],
+                                      const ess_kd_box *slots, int stride)
+{
+    return ess_kd_choose_upto(p, lo, hi, slots, stride, p->bins);
 }
 
 /* The same with the builders' layout, ESS_KD_MAX_SLOTS slots an axis. */

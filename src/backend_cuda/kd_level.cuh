@@ -123,7 +123,7 @@ KD_HD int kp_choose_node(const kp_node *nodes, uint32_t j, const uint64_t *keys,
     if (!n->halts && kp_small(*n, N, small)) {
         ess_kd_box s[3 * KP_SMALL_SLOTS];
         kp_small_slots(n, keys, boxes, 0, 1, s);
-        ch = ess_kd_choose_in(&n->plan, n->lo, n->hi, s, KP_SMALL_SLOTS);
+        ch = ess_kd_choose_upto(&n->plan, n->lo, n->hi, s, KP_SMALL_SLOTS, KP_SMALL_SLOTS - 1);
     } else {
         ch = kp_choose_slots(nodes, j, slots, N);
     }

@@ -12,10 +12,13 @@
  *            lane folds its cells into one running box per axis while
  *            (node, slot) stays the same (consecutive cells of a segment
  *            are Morton neighbours, so it mostly does), and flushes it with
- *            atomic min/max into the node's slots in global memory; the
- *            lanes' last boxes are first united per (node, slot) across
- *            the warp (match and reduce) and flushed once each. No
- *            shared memory: the cost does not grow with --bins. Cells of
+ *            atomic min/max into the node's slots; the lanes' last boxes
+ *            are first united per (node, slot) across the warp (match and
+ *            reduce) and flushed once each. At up to 4 bins the flushes
+ *            into the nodes of a warp's first and last cell are staged in
+ *            shared memory and reach global memory once per block
+ *            (kp_stage); the others, and every flush at more bins, go to
+ *            global memory. Cells of
  *            small nodes (kp_small: at most KP_SMALL cells by default,
  *            ESSBENCH_CUDA_KD_SMALL otherwise; bins <= 4) are
  *            left to choose; a level without other nodes to split (the
@@ -135,16 +138,62 @@ static size_t kp_slot_boxes(uint32_t count, int N)
 
 /* ---- reduce ------------------------------------------------------------------- */
 
+/* The reduce's staging of slot boxes in shared memory (bins <= 4): each warp
+ * keeps the slots of the nodes of its first and its last cell, the only two
+ * of its 256 cells' nodes that may go on into another warp's cells (a node
+ * between them lies wholly inside this warp's cells). Flushes into those go
+ * to shared memory; at the end the block unites the entries of equal nodes
+ * (node ids never decrease along the cells, so equal entries are
+ * neighbours) and flushes each non-empty box once into global memory. At
+ * the top levels every warp's cells belong to one or two nodes, whose few
+ * slots, a handful of cache lines, took hundreds of thousands of global
+ * atomics a level (Menger 729^3: 126 us for the root; bench/RESULTS.md, tenth
+ * session); other nodes keep the global atomics, which few lanes share. */
+#define KP_STAGE_ENTRIES (2 * KP_THREADS / 32)
+#define KP_STAGE_BOXES (3 * KP_SMALL_SLOTS)
+
+struct kp_stage {
+    uint32_t node[KP_STAGE_ENTRIES];
+    ess_kd_box box[KP_STAGE_ENTRIES][KP_STAGE_BOXES];
+};
+
+/* Union of b into node j's slot s of axis a: staged when j is one of the
+ * warp's two entries (e0, e0 + 1 of st), else straight into the slots. */
+__device__ __forceinline__ void kp_fold(kp_stage *st, int e0, bool staged, ess_kd_box *slots, int N, uint32_t j,
+                                        int a, int32_t s, const ess_kd_box &b)
+{
+    if (staged) {
+        const int e = j == st->node[e0] ? e0 : (j == st->node[e0 + 1] ? e0 + 1 : -1);
+        if (e >= 0) {
+            kd_atomic_union(&st->box[e][a * KP_SMALL_SLOTS + s], b);
+            return;
+        }
+    }
+    kd_atomic_union(kp_slots_of(slots, j, N) + a * ESS_KD_MAX_SLOTS + s, b);
+}
+
 __global__ void __launch_bounds__(KP_THREADS, 3)
     kp_reduce_kernel(const uint64_t *keys, const uint32_t *boxes, const uint32_t *node_of, const kp_head *h,
                      const kp_node *nodes, ess_kd_box *slots, int N, uint32_t small)
 {
+    __shared__ kp_stage st;
     kp_after_previous();   /* before reading the header */
     /* a level of small nodes and leaves only: choose does it all */
     if (h->big == 0) return;
     const uint32_t cells = h->cells;
-    const int lane = threadIdx.x & 31;
-    const uint64_t base = ((uint64_t)blockIdx.x * blockDim.x + threadIdx.x - lane) * KP_K;
+    const int lane = threadIdx.x & 31, warp = threadIdx.x >> 5, e0 = 2 * warp;
+    const uint64_t wbase = ((uint64_t)blockIdx.x * blockDim.x + threadIdx.x - lane) * KP_K;
+    const uint64_t base = wbase + (uint64_t)lane * KP_K;
+    const bool staged = N < KP_SMALL_SLOTS;
+    if (staged) {
+        for (int t = threadIdx.x; t < KP_STAGE_ENTRIES * KP_STAGE_BOXES; t += KP_THREADS)
+            ess_kd_box_clear(&st.box[t / KP_STAGE_BOXES][t % KP_STAGE_BOXES]);
+        if (lane < 2) {
+            const uint64_t i = lane ? wbase + KP_CH - 1 : wbase;
+            st.node[e0 + lane] = wbase < cells ? node_of[i < cells ? i : cells - 1] : KP_NONE;
+        }
+        __syncthreads();
+    }
     uint32_t run = KP_NONE;            /* the node of the running boxes */
     int32_t rs[3] = {0, 0, 0};         /* their slots */
     ess_kd_box acc[3];
@@ -154,7 +203,7 @@ __global__ void __launch_bounds__(KP_THREADS, 3)
     for (int k = 0; k < KP_K; k++) {
         /* a lane's cells are consecutive: Morton neighbours, mostly of one
          * node and slot, so that a lane mostly ends with one run */
-        const uint64_t i = base + (uint64_t)lane * KP_K + (uint64_t)k;
+        const uint64_t i = base + (uint64_t)k;
         if (i >= cells) break;
         const uint32_t j = node_of[i];
         if (j != cj) {
@@ -173,7 +222,7 @@ __global__ void __launch_bounds__(KP_THREADS, 3)
             if (j == run && s == rs[a]) {
                 ess_kd_box_union(&acc[a], &b);
             } else {
-                if (run != KP_NONE) kd_atomic_union(kp_slots_of(slots, run, N) + a * ESS_KD_MAX_SLOTS + rs[a], acc[a]);
+                if (run != KP_NONE) kp_fold(&st, e0, staged, slots, N, run, a, rs[a], acc[a]);
                 rs[a] = s;
                 acc[a] = b;
             }
@@ -194,13 +243,26 @@ __global__ void __launch_bounds__(KP_THREADS, 3)
             b.lo[c] = __reduce_min_sync(group, acc[a].lo[c]);
             b.hi[c] = __reduce_max_sync(group, acc[a].hi[c]);
         }
-        if (lane == __ffs((int)group) - 1) kd_atomic_union(kp_slots_of(slots, run, N) + a * ESS_KD_MAX_SLOTS + rs[a], b);
+        if (lane == __ffs((int)group) - 1) kp_fold(&st, e0, staged, slots, N, run, a, rs[a], b);
     }
 #else
     /* (no warp reductions before sm_80: each lane flushes its own) */
     if (valid)
-        for (int a = 0; a < 3; a++) kd_atomic_union(kp_slots_of(slots, run, N) + a * ESS_KD_MAX_SLOTS + rs[a], acc[a]);
+        for (int a = 0; a < 3; a++) kp_fold(&st, e0, staged, slots, N, run, a, rs[a], acc[a]);
 #endif
+    if (!staged) return;
+    /* The block's entries: thread (e, b) unites box b of entry e and of the
+     * entries after it with the same node, if e is the first of them. */
+    __syncthreads();
+    for (int t = threadIdx.x; t < KP_STAGE_ENTRIES * KP_STAGE_BOXES; t += KP_THREADS) {
+        const int e = t / KP_STAGE_BOXES, bx = t % KP_STAGE_BOXES;
+        const uint32_t j = st.node[e];
+        if (j == KP_NONE || (e > 0 && st.node[e - 1] == j)) continue;
+        ess_kd_box u = st.box[e][bx];
+        for (int f = e + 1; f < KP_STAGE_ENTRIES && st.node[f] == j; f++) ess_kd_box_union(&u, &st.box[f][bx]);
+        if (!ess_kd_box_empty(&u))
+            kd_atomic_union(kp_slots_of(slots, j, N) + (bx / KP_SMALL_SLOTS) * ESS_KD_MAX_SLOTS + bx % KP_SMALL_SLOTS, u);
+    }
 }
 
 /* ---- the chunked kernels: choose, the two scans ---------------------------------------
@@ -302,7 +364,7 @@ __global__ void __launch_bounds__(KP_THREADS, 2)
             kp_small_slots(n, keys, boxes, lane, 32, s);
             kp_warp_slots(s);
             if (lane == 0) {
-                dec[j] = ess_kd_choose_in(&n->plan, n->lo, n->hi, s, KP_SMALL_SLOTS);
+                dec[j] = ess_kd_choose_upto(&n->plan, n->lo, n->hi, s, KP_SMALL_SLOTS, KP_SMALL_SLOTS - 1);
                 split = dec[j].split;
             }
         } else if (lane == 0) {
@@ -374,7 +436,9 @@ __global__ void __launch_bounds__(KP_THREADS)
     }
     uint32_t big = 0;
     if (i < L.count && kp_emit_node(L, nodes, dec, child, S, out, next, i, &big)) atomicOr(&h[1].fail, 1u);
-    if (big) atomicAdd(&h[1].big, big);
+    /* one atomic a block: a thread's each met the others' on one address */
+    big = kp_block_sum<uint32_t>(big);
+    if (threadIdx.x == 0 && big) atomicAdd(&h[1].big, big);
     if (i < L.cells) kp_scatter_cell(i, keys, boxes, node_of, nodes, dec, child, S, nkeys, nboxes, nnode_of);
 }
 

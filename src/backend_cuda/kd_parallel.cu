@@ -52,9 +52,10 @@
  * a level's ~45 us. ESSBENCH_CUDA_KD_NO_PDL=1 launches them plainly (A/B).
  * The kernels read a level's sizes (nodes, cells, output index) from a
  * header in device memory that the level before wrote (kp_head), so the
- * host enqueues KP_BATCH levels at a time, every launch sized for the most
- * the level can hold (cells never grow; nodes at most double and never
- * exceed the cells), and reads the headers back once a batch. A host round
+ * host enqueues KP_BATCH levels at a time (half as many once the levels
+ * shrink), every launch sized for the most the level can hold (cells never
+ * grow; nodes at most double and never exceed the cells), and reads the
+ * headers back once a batch. A host round
  * trip per level cost more than the level's kernels (bench/RESULTS.md:
  * about 190 us a level, most of the split phase). Levels past the tree's
  * last find zero nodes and do nothing. Levels are appended in order and a
@@ -341,12 +342,111 @@ __device__ __forceinline__ void kp_warp_slots(ess_kd_box *s)
     }
 }
 
+/* The warp's lanes share the decision of a node of at most 4 bins, whose
+ * slots every lane holds in s (s[a * KP_SMALL_SLOTS + t]): lane a (N - 1) +
+ * i - 1 weighs candidate i of axis a, as ess_kd_choose_upto does in its
+ * loops (the same skips, sides and cost), and the warp takes the least
+ * (cost, axis, candidate), the loops' winner under their strict <; lane 0
+ * works out the middle cut alongside. One lane walking all candidates in
+ * turn was most of choose's time. The lanes index s only with compile-time
+ * constants (a run-time index would put s in local memory) and pick their
+ * axis by comparison. The decision goes to *out from one lane; returns
+ * whether the node splits (on every lane). */
+__device__ __forceinline__ int kp_warp_choose(const ess_kd_plan &p, const int32_t lo[3], const int32_t hi[3],
+                                              const ess_kd_box *s, uint32_t lane, ess_kd_choice *out)
+{
+    const int N = p.bins, per = N - 1;
+    const int a = (int)lane / per, i = (int)lane % per + 1;
+    const bool mine = (int)lane < 3 * per;
+    const ess_kd_raster r = a == 0 ? p.r[0] : (a == 1 ? p.r[1] : p.r[2]);
+    uint64_t key = ~0ull;
+    int32_t k = -1;
+    ess_kd_box L, R;
+    ess_kd_box_clear(&L);
+    ess_kd_box_clear(&R);
+    if (mine) {
+        k = ess_kd_candidate(r, i, N);
+        /* candidates never decrease along i: a plane met again is the one
+         * just before */
+        const int32_t before = i > 1 ? ess_kd_candidate(r, i - 1, N) : -1;
+        if (k >= 0 && k != before) {
+            const bool cut = a == p.cut_axis;
+            const int q = cut ? ess_kd_bin(r, p.cut_cell, N) : N, nslots = N + cut;
+            const int first_right = i <= q ? i : i + 1;
+#pragma unroll
+            for (int aa = 0; aa < 3; aa++)
+#pragma unroll
+                for (int t = 0; t < KP_SMALL_SLOTS; t++) {
+                    const ess_kd_box &b = s[aa * KP_SMALL_SLOTS + t];
+                    if (aa != a || t >= nslots || ess_kd_box_empty(&b)) continue;
+                    if (t < first_right) ess_kd_box_union(&L, &b);
+                    else ess_kd_box_union(&R, &b);
+                }
+            if (!ess_kd_box_empty(&L) && !ess_kd_box_empty(&R))
+                key = (ess_kd_volume(L.lo, L.hi) + ess_kd_volume(R.lo, R.hi)) << 4 | (uint64_t)(a << 2 | i);
+        }
+    }
+    uint64_t best = key;
+#pragma unroll
+    for (int o = 16; o > 0; o >>= 1) {
+        const uint64_t other = __shfl_xor_sync(KD_FULL, best, o);
+        best = other < best ? other : best;
+    }
+    if (best != ~0ull && ess_kd_worth(ess_kd_volume(lo, hi), best >> 4)) {
+        if (key == best) {
+            ess_kd_choice ch;
+            ch.split = 1;
+            ch.axis = a;
+            ch.plane = k << ESS_KD_CELL_LOG;
+            ch.child[0] = L;
+            ch.child[1] = R;
+            *out = ch;
+        }
+        return 1;
+    }
+    /* the middle cut (ess_kd_choose_upto's fallback): slots up to the split
+     * bin's lower half are left */
+    int split = 0;
+    if (lane == 0) {
+        ess_kd_choice ch = kp_no_split();
+        if (p.cut_axis >= 0) {
+            const ess_kd_raster rc = p.cut_axis == 0 ? p.r[0] : (p.cut_axis == 1 ? p.r[1] : p.r[2]);
+            const int q = ess_kd_bin(rc, p.cut_cell, N);
+            ess_kd_box ML, MR;
+            ess_kd_box_clear(&ML);
+            ess_kd_box_clear(&MR);
+#pragma unroll
+            for (int aa = 0; aa < 3; aa++)
+#pragma unroll
+                for (int t = 0; t < KP_SMALL_SLOTS; t++) {
+                    const ess_kd_box &b = s[aa * KP_SMALL_SLOTS + t];
+                    if (aa != p.cut_axis || t > N || ess_kd_box_empty(&b)) continue;
+                    if (t <= q) ess_kd_box_union(&ML, &b);
+                    else ess_kd_box_union(&MR, &b);
+                }
+            if (!ess_kd_box_empty(&ML) && !ess_kd_box_empty(&MR)) {
+                ch.split = 1;
+                ch.axis = p.cut_axis;
+                ch.plane = p.cut_cell << ESS_KD_CELL_LOG;
+                ch.child[0] = ML;
+                ch.child[1] = MR;
+            }
+        }
+        *out = ch;
+        split = ch.split;
+    }
+    return __shfl_sync(KD_FULL, split, 0);
+}
+
 /* choose, a warp per node, and the chunk's child count (0 or 2 a node)
- * into node_part. A small node's cells are shared by the warp's lanes
- * (lane l takes l, l + 32) and their slot boxes united across the warp:
- * one thread walking up to 64 cells in turn was most of a level's
- * time on small volumes (bench/RESULTS.md, fifth session). Lane 0 decides;
- * a node with slots is lane 0's alone. */
+ * into node_part. At up to 4 bins every lane gets the node's slots: a small
+ * node's cells are shared by the warp's lanes (lane l takes l, l + 32)
+ * and their slot boxes united across the warp (one thread walking up to 64
+ * cells in turn was most of a level's time on small volumes,
+ * bench/RESULTS.md, fifth session); a larger one's are read from the
+ * reduce's slots, which the lanes then clear for the next level. The warp
+ * decides (kp_warp_choose). At more bins lane 0 decides from the slots in
+ * place (kp_choose_slots), as does it for a node that halts. */
 __global__ void __launch_bounds__(KP_THREADS, 2)
     kp_choose_kernel(const kp_node *nodes, const kp_head *h, const uint64_t *keys, const uint32_t *boxes,
                      ess_kd_box *slots, int N, uint32_t small, ess_kd_choice *dec, uint32_t *node_part,
@@ -359,17 +459,38 @@ __global__ void __launch_bounds__(KP_THREADS, 2)
     for (uint32_t j = lo + (threadIdx.x >> 5); j < hi; j += KP_THREADS / 32) {
         const kp_node *n = &nodes[j];
         int split = 0;
-        if (!n->halts && kp_small(*n, N, small)) {
-            ess_kd_box s[3 * KP_SMALL_SLOTS];
-            kp_small_slots(n, keys, boxes, lane, 32, s);
-            kp_warp_slots(s);
+        if (n->halts || N >= KP_SMALL_SLOTS) {
             if (lane == 0) {
-                dec[j] = ess_kd_choose_upto(&n->plan, n->lo, n->hi, s, KP_SMALL_SLOTS, KP_SMALL_SLOTS - 1);
+                dec[j] = kp_choose_slots(nodes, j, slots, N);
                 split = dec[j].split;
             }
-        } else if (lane == 0) {
-            dec[j] = kp_choose_slots(nodes, j, slots, N);
-            split = dec[j].split;
+        } else {
+            ess_kd_box s[KP_STAGE_BOXES];
+            if (kp_small(*n, N, small)) {
+                kp_small_slots(n, keys, boxes, lane, 32, s);
+                kp_warp_slots(s);
+            } else {
+                ess_kd_box *g = kp_slots_of(slots, j, N);
+#pragma unroll
+                for (int a = 0; a < 3; a++)
+#pragma unroll
+                    for (int t = 0; t < KP_SMALL_SLOTS; t++) {
+                        /* the node's N + 1 slots an axis (the next node's follow) */
+                        if (t <= N) s[a * KP_SMALL_SLOTS + t] = g[a * ESS_KD_MAX_SLOTS + t];
+                        else ess_kd_box_clear(&s[a * KP_SMALL_SLOTS + t]);
+                    }
+                /* every lane has read them: empty for the next level */
+                __syncwarp();
+                if (lane < KP_STAGE_BOXES && (int)(lane % KP_SMALL_SLOTS) <= N)
+                    ess_kd_box_clear(&g[(lane / KP_SMALL_SLOTS) * ESS_KD_MAX_SLOTS + lane % KP_SMALL_SLOTS]);
+            }
+            const ess_kd_plan plan = n->plan;
+            int32_t nlo[3], nhi[3];
+            for (int a = 0; a < 3; a++) {
+                nlo[a] = n->lo[a];
+                nhi[a] = n->hi[a];
+            }
+            split = kp_warp_choose(plan, nlo, nhi, s, lane, &dec[j]) && lane == 0;
         }
         sum += split ? 2u : 0u;
     }
@@ -662,7 +783,7 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
      * are known on the host, the later ones only bounded. */
     uint32_t count = 1, cells = (uint32_t)n, base = 0;
     int nb = 0, cc = K->cur, cn = 0;   /* node records d_lvl[nb]; cells keys[cc]/boxes[cc], node_of[cn] */
-    int level = 1;
+    int level = 1, nlev = KP_BATCH;   /* levels in the next batch */
     /* once a level has no big node, no later one has (a small node's
      * children are small), and their reduces would return at once: the
      * batches after that launch none */
@@ -673,18 +794,18 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
         /* level level + k holds at most min(cells, count 2^k) nodes: every
          * node owns a cell, and cells only leave */
         uint32_t bound[KP_BATCH + 1];
-        for (int k = 0; k <= KP_BATCH; k++) {
+        for (int k = 0; k <= nlev; k++) {
             uint64_t b = (uint64_t)count << k;
             bound[k] = (uint32_t)(b < cells ? b : cells);
         }
-        st = kp_level_arrays(c, bound[KP_BATCH], N, nb, count, err);
+        st = kp_level_arrays(c, bound[nlev], N, nb, count, err);
         if (st) return st;
         const unsigned rblocks = kd_blocks(((uint64_t)cells + KP_CH - 1) / KP_CH * 32, KP_THREADS);
         const unsigned cblocks = kd_blocks(cells, KP_THREADS);
         ess_kd_choice *dec = (ess_kd_choice *)K->d_dec;
         uint32_t *child = (uint32_t *)K->d_child;
         ess_kd_box *slots = (ess_kd_box *)K->d_slots;
-        for (int k = 0; k < KP_BATCH; k++) {
+        for (int k = 0; k < nlev; k++) {
             kp_head *h = &W.heads[level + k];
             const kp_node *nodes = (const kp_node *)K->d_lvl[nb];
             kp_node *next = (kp_node *)K->d_lvl[nb ^ 1];
@@ -713,9 +834,9 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
         /* the batch's headers: every level checked as the per-level loop did */
         kp_head hh[KP_BATCH + 1];
         ESS_CU(err, ess_cuda_copy(c, hh, &W.heads[level], sizeof hh, cudaMemcpyDeviceToHost),
-               "cuda kd parallel levels %d..%d (%u nodes, %u cells at the first)", level, level + KP_BATCH - 1, count,
+               "cuda kd parallel levels %d..%d (%u nodes, %u cells at the first)", level, level + nlev - 1, count,
                cells);
-        for (int k = 0; k < KP_BATCH; k++) {
+        for (int k = 0; k < nlev; k++) {
             const kp_head &a = hh[k], &b = hh[k + 1];
             if (b.fail || b.count > 2 * a.count || b.count > bound[k + 1] || b.cells > a.cells ||
                 (b.count == 0) != (b.cells == 0) || b.base != a.base + a.count || (uint64_t)b.base + b.count > out_nodes ||
@@ -724,11 +845,15 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
                                 "cuda kd parallel: level %d of %u nodes and %u cells gave %u and %u%s", level + k,
                                 a.count, a.cells, b.count, b.cells, b.fail ? " (arrays too small)" : "");
         }
-        count = hh[KP_BATCH].count;
-        cells = hh[KP_BATCH].cells;
-        big = hh[KP_BATCH].big != 0;
-        base = hh[KP_BATCH].base;
-        level += KP_BATCH;
+        count = hh[nlev].count;
+        cells = hh[nlev].cells;
+        big = hh[nlev].big != 0;
+        base = hh[nlev].base;
+        level += nlev;
+        /* a tree whose levels have begun to shrink ends soon: half a batch
+         * then, since levels past its end still cost their launches (N-body
+         * 256^3 ran 32 levels of kernels for its 26) */
+        nlev = count < hh[0].count ? KP_BATCH / 2 : KP_BATCH;
     }
     ESS_CU(err, cudaEventRecord(K->ev[1], c->stream), "cudaEventRecord(cuda kd split)");
     ESS_CU(err, cudaEventSynchronize(K->ev[1]), "cuda kd parallel split");

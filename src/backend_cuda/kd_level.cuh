@@ -16,11 +16,6 @@
  * 256 took 3-8 % off the split of 64 (bench/RESULTS.md, ninth session) */
 #define KP_SMALL 256
 #define KP_SMALL_SLOTS 5             /* slots an axis the small path keeps in registers (bins <= 4) */
-#ifdef __CUDA_ARCH__
-#define KP_UNROLL _Pragma("unroll") /* host code (KD_HD) compiles too, where gcc has no such pragma */
-#else
-#define KP_UNROLL
-#endif
 
 /* A level's sizes, in device memory: written by the level before (the
  * root's by the host); fail is set by a level that found its arrays too
@@ -65,26 +60,26 @@ KD_HD void kp_small_slots(const kp_node *n, const uint64_t *keys, const uint32_t
                           uint32_t step, ess_kd_box *s)
 {
     ess_kd_box acc[3][KP_SMALL_SLOTS];
-KP_UNROLL
+ESS_UNROLL
     for (int a = 0; a < 3; a++)
-KP_UNROLL
+ESS_UNROLL
         for (int t = 0; t < KP_SMALL_SLOTS; t++) ess_kd_box_clear(&acc[a][t]);
     for (uint32_t i = n->seg_begin + first, e = n->seg_begin + n->seg_count; i < e; i += step) {
         int32_t c[3];
         kd_cell_of(keys[i], c);
         ess_kd_box b;
         kd_cell_box(c, boxes[i], &b);
-KP_UNROLL
+ESS_UNROLL
         for (int a = 0; a < 3; a++) {
             const int sl = ess_kd_slot(&n->plan, a, c[a]);
-KP_UNROLL
+ESS_UNROLL
             for (int t = 0; t < KP_SMALL_SLOTS; t++)
                 if (t == sl) ess_kd_box_union(&acc[a][t], &b);
         }
     }
-KP_UNROLL
+ESS_UNROLL
     for (int a = 0; a < 3; a++)
-KP_UNROLL
+ESS_UNROLL
         for (int t = 0; t < KP_SMALL_SLOTS; t++) s[a * KP_SMALL_SLOTS + t] = acc[a][t];
 }
 

@@ -18,18 +18,18 @@
  *            into the nodes of a warp's first and last cell are staged in
  *            shared memory and reach global memory once per block
  *            (kp_stage); the others, and every flush at more bins, go to
- *            global memory. Cells of
- *            small nodes (kp_small: at most KP_SMALL cells by default,
- *            ESSBENCH_CUDA_KD_SMALL otherwise; bins <= 4) are
- *            left to choose; a level without other nodes to split (the
- *            header's big count, from emit) returns at once.
+ *            global memory. Cells of small nodes (kp_small: at most
+ *            KP_SMALL cells by default, ESSBENCH_CUDA_KD_SMALL otherwise;
+ *            bins <= 4) are left to choose; a level without other nodes
+ *            to split (the header's big count, from emit) returns at once.
  *   choose   a warp per node: a small node's lanes unite its cells'
  *            boxes by slot themselves, in registers, then across the warp;
- *            for the others lane 0 reads their slots in place and clears
- *            them for the next level (all slots are empty at the start of
- *            every level: a fresh allocation is filled once).
- *            ess_kd_choose decides; each block sums its chunk's child
- *            counts (0 or 2).
+ *            the others' slots are read and cleared for the next level
+ *            (all slots are empty at the start of every level: a fresh
+ *            allocation is filled once). At up to 4 bins the warp decides,
+ *            a lane a candidate plane (kp_warp_choose), else lane 0 with
+ *            ess_kd_choose; each block sums its chunk's child counts (0
+ *            or 2).
  *   child    the children's indices in the next level (a scan of those
  *            counts); each block sums its chunk of the cells' sides: 1
  *            (goes left) or 2^32 (goes right).
@@ -77,7 +77,11 @@
  * The kernels other than the reduce are thin loops over host-and-device
  * item functions (kd_level.cuh: kp_choose_node, kp_emit_node,
  * kp_scatter_cell, kp_side), as in lbvh.cu; tests/test_kd_level.cc runs
- * the level loop item by item on the host against a recursion.
+ * the level loop item by item on the host against a recursion. The warp's
+ * decision (kp_warp_choose) is choose's device-only counterpart of
+ * kp_choose_node at up to 4 bins; test_cuda_kd checks the GPU's trees,
+ * built with it, against the same recursion at 2 to 4 bins and with
+ * ess_kd_choose at 7 and 255.
  *
  * Memory: per cell 8 (node ids, two buffers) + 8 (S) bytes besides the
  * cells' own 24; per node a level may hold (at most one per cell) 2 x 84

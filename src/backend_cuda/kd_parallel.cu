@@ -12,21 +12,24 @@
  *            lane folds its cells into one running box per axis while
  *            (node, slot) stays the same (consecutive cells of a segment
  *            are Morton neighbours, so it mostly does), and flushes it with
- *            atomic min/max into the node's slots in global memory; the
- *            lanes' last boxes are first united per (node, slot) across
- *            the warp (match and reduce) and flushed once each. No
- *            shared memory: the cost does not grow with --bins. Cells of
- *            small nodes (kp_small: at most KP_SMALL cells by default,
- *            ESSBENCH_CUDA_KD_SMALL otherwise; bins <= 4) are
- *            left to choose; a level without other nodes to split (the
- *            header's big count, from emit) returns at once.
+ *            atomic min/max into the node's slots; the lanes' last boxes
+ *            are first united per (node, slot) across the warp (match and
+ *            reduce) and flushed once each. At up to 4 bins the flushes
+ *            into the nodes of a warp's first and last cell are staged in
+ *            shared memory and reach global memory once per block
+ *            (kp_stage); the others, and every flush at more bins, go to
+ *            global memory. Cells of small nodes (kp_small: at most
+ *            KP_SMALL cells by default, ESSBENCH_CUDA_KD_SMALL otherwise;
+ *            bins <= 4) are left to choose; a level without other nodes
+ *            to split (the header's big count, from emit) returns at once.
  *   choose   a warp per node: a small node's lanes unite its cells'
  *            boxes by slot themselves, in registers, then across the warp;
- *            for the others lane 0 reads their slots in place and clears
- *            them for the next level (all slots are empty at the start of
- *            every level: a fresh allocation is filled once).
- *            ess_kd_choose decides; each block sums its chunk's child
- *            counts (0 or 2).
+ *            the others' slots are read and cleared for the next level
+ *            (all slots are empty at the start of every level: a fresh
+ *            allocation is filled once). At up to 4 bins the warp decides,
+ *            a lane a candidate plane (kp_warp_choose), else lane 0 with
+ *            ess_kd_choose; each block sums its chunk's child counts (0
+ *            or 2).
  *   child    the children's indices in the next level (a scan of those
  *            counts); each block sums its chunk of the cells' sides: 1
  *            (goes left) or 2^32 (goes right).
@@ -49,9 +52,10 @@
  * a level's ~45 us. ESSBENCH_CUDA_KD_NO_PDL=1 launches them plainly (A/B).
  * The kernels read a level's sizes (nodes, cells, output index) from a
  * header in device memory that the level before wrote (kp_head), so the
- * host enqueues KP_BATCH levels at a time, every launch sized for the most
- * the level can hold (cells never grow; nodes at most double and never
- * exceed the cells), and reads the headers back once a batch. A host round
+ * host enqueues KP_BATCH levels at a time (half as many once the levels
+ * shrink), every launch sized for the most the level can hold (cells never
+ * grow; nodes at most double and never exceed the cells), and reads the
+ * headers back once a batch. A host round
  * trip per level cost more than the level's kernels (bench/RESULTS.md:
  * about 190 us a level, most of the split phase). Levels past the tree's
  * last find zero nodes and do nothing. Levels are appended in order and a
@@ -73,7 +77,11 @@
  * The kernels other than the reduce are thin loops over host-and-device
  * item functions (kd_level.cuh: kp_choose_node, kp_emit_node,
  * kp_scatter_cell, kp_side), as in lbvh.cu; tests/test_kd_level.cc runs
- * the level loop item by item on the host against a recursion.
+ * the level loop item by item on the host against a recursion. The warp's
+ * decision (kp_warp_choose) is choose's device-only counterpart of
+ * kp_choose_node at up to 4 bins; test_cuda_kd checks the GPU's trees,
+ * built with it, against the same recursion at 2 to 4 bins and with
+ * ess_kd_choose at 7 and 255.
  *
  * Memory: per cell 8 (node ids, two buffers) + 8 (S) bytes besides the
  * cells' own 24; per node a level may hold (at most one per cell) 2 x 84
@@ -135,16 +143,62 @@ static size_t kp_slot_boxes(uint32_t count, int N)
 
 /* ---- reduce ------------------------------------------------------------------- */
 
+/* The reduce's staging of slot boxes in shared memory (bins <= 4): each warp
+ * keeps the slots of the nodes of its first and its last cell, the only two
+ * of its 256 cells' nodes that may go on into another warp's cells (a node
+ * between them lies wholly inside this warp's cells). Flushes into those go
+ * to shared memory; at the end the block unites the entries of equal nodes
+ * (node ids never decrease along the cells, so equal entries are
+ * neighbours) and flushes each non-empty box once into global memory. At
+ * the top levels every warp's cells belong to one or two nodes, whose few
+ * slots, a handful of cache lines, took hundreds of thousands of global
+ * atomics a level (Menger 729^3: 126 us for the root; bench/RESULTS.md, tenth
+ * session); other nodes keep the global atomics, which few lanes share. */
+#define KP_STAGE_ENTRIES (2 * KP_THREADS / 32)
+#define KP_STAGE_BOXES (3 * KP_SMALL_SLOTS)
+
+struct kp_stage {
+    uint32_t node[KP_STAGE_ENTRIES];
+    ess_kd_box box[KP_STAGE_ENTRIES][KP_STAGE_BOXES];
+};
+
+/* Union of b into node j's slot s of axis a: staged when j is one of the
+ * warp's two entries (e0, e0 + 1 of st), else straight into the slots. */
+__device__ __forceinline__ void kp_fold(kp_stage *st, int e0, bool staged, ess_kd_box *slots, int N, uint32_t j,
+                                        int a, int32_t s, const ess_kd_box &b)
+{
+    if (staged) {
+        const int e = j == st->node[e0] ? e0 : (j == st->node[e0 + 1] ? e0 + 1 : -1);
+        if (e >= 0) {
+            kd_atomic_union(&st->box[e][a * KP_SMALL_SLOTS + s], b);
+            return;
+        }
+    }
+    kd_atomic_union(kp_slots_of(slots, j, N) + a * ESS_KD_MAX_SLOTS + s, b);
+}
+
 __global__ void __launch_bounds__(KP_THREADS, 3)
     kp_reduce_kernel(const uint64_t *keys, const uint32_t *boxes, const uint32_t *node_of, const kp_head *h,
                      const kp_node *nodes, ess_kd_box *slots, int N, uint32_t small)
 {
+    __shared__ kp_stage st;
     kp_after_previous();   /* before reading the header */
     /* a level of small nodes and leaves only: choose does it all */
     if (h->big == 0) return;
     const uint32_t cells = h->cells;
-    const int lane = threadIdx.x & 31;
-    const uint64_t base = ((uint64_t)blockIdx.x * blockDim.x + threadIdx.x - lane) * KP_K;
+    const int lane = threadIdx.x & 31, warp = threadIdx.x >> 5, e0 = 2 * warp;
+    const uint64_t wbase = ((uint64_t)blockIdx.x * blockDim.x + threadIdx.x - lane) * KP_K;
+    const uint64_t base = wbase + (uint64_t)lane * KP_K;
+    const bool staged = N < KP_SMALL_SLOTS;
+    if (staged) {
+        for (int t = threadIdx.x; t < KP_STAGE_ENTRIES * KP_STAGE_BOXES; t += KP_THREADS)
+            ess_kd_box_clear(&st.box[t / KP_STAGE_BOXES][t % KP_STAGE_BOXES]);
+        if (lane < 2) {
+            const uint64_t i = lane ? wbase + KP_CH - 1 : wbase;
+            st.node[e0 + lane] = wbase < cells ? node_of[i < cells ? i : cells - 1] : KP_NONE;
+        }
+        __syncthreads();
+    }
     uint32_t run = KP_NONE;            /* the node of the running boxes */
     int32_t rs[3] = {0, 0, 0};         /* their slots */
     ess_kd_box acc[3];
@@ -154,7 +208,7 @@ __global__ void __launch_bounds__(KP_THREADS, 3)
     for (int k = 0; k < KP_K; k++) {
         /* a lane's cells are consecutive: Morton neighbours, mostly of one
          * node and slot, so that a lane mostly ends with one run */
-        const uint64_t i = base + (uint64_t)lane * KP_K + (uint64_t)k;
+        const uint64_t i = base + (uint64_t)k;
         if (i >= cells) break;
         const uint32_t j = node_of[i];
         if (j != cj) {
@@ -173,7 +227,7 @@ __global__ void __launch_bounds__(KP_THREADS, 3)
             if (j == run && s == rs[a]) {
                 ess_kd_box_union(&acc[a], &b);
             } else {
-                if (run != KP_NONE) kd_atomic_union(kp_slots_of(slots, run, N) + a * ESS_KD_MAX_SLOTS + rs[a], acc[a]);
+                if (run != KP_NONE) kp_fold(&st, e0, staged, slots, N, run, a, rs[a], acc[a]);
                 rs[a] = s;
                 acc[a] = b;
             }
@@ -194,13 +248,26 @@ __global__ void __launch_bounds__(KP_THREADS, 3)
             b.lo[c] = __reduce_min_sync(group, acc[a].lo[c]);
             b.hi[c] = __reduce_max_sync(group, acc[a].hi[c]);
         }
-        if (lane == __ffs((int)group) - 1) kd_atomic_union(kp_slots_of(slots, run, N) + a * ESS_KD_MAX_SLOTS + rs[a], b);
+        if (lane == __ffs((int)group) - 1) kp_fold(&st, e0, staged, slots, N, run, a, rs[a], b);
     }
 #else
     /* (no warp reductions before sm_80: each lane flushes its own) */
     if (valid)
-        for (int a = 0; a < 3; a++) kd_atomic_union(kp_slots_of(slots, run, N) + a * ESS_KD_MAX_SLOTS + rs[a], acc[a]);
+        for (int a = 0; a < 3; a++) kp_fold(&st, e0, staged, slots, N, run, a, rs[a], acc[a]);
 #endif
+    if (!staged) return;
+    /* The block's entries: thread (e, b) unites box b of entry e and of the
+     * entries after it with the same node, if e is the first of them. */
+    __syncthreads();
+    for (int t = threadIdx.x; t < KP_STAGE_ENTRIES * KP_STAGE_BOXES; t += KP_THREADS) {
+        const int e = t / KP_STAGE_BOXES, bx = t % KP_STAGE_BOXES;
+        const uint32_t j = st.node[e];
+        if (j == KP_NONE || (e > 0 && st.node[e - 1] == j)) continue;
+        ess_kd_box u = st.box[e][bx];
+        for (int f = e + 1; f < KP_STAGE_ENTRIES && st.node[f] == j; f++) ess_kd_box_union(&u, &st.box[f][bx]);
+        if (!ess_kd_box_empty(&u))
+            kd_atomic_union(kp_slots_of(slots, j, N) + (bx / KP_SMALL_SLOTS) * ESS_KD_MAX_SLOTS + bx % KP_SMALL_SLOTS, u);
+    }
 }
 
 /* ---- the chunked kernels: choose, the two scans ---------------------------------------
@@ -279,12 +346,111 @@ __device__ __forceinline__ void kp_warp_slots(ess_kd_box *s)
     }
 }
 
+/* The warp's lanes share the decision of a node of at most 4 bins, whose
+ * slots every lane holds in s (s[a * KP_SMALL_SLOTS + t]): lane a (N - 1) +
+ * i - 1 weighs candidate i of axis a, as ess_kd_choose_upto does in its
+ * loops (the same skips, sides and cost), and the warp takes the least
+ * (cost, axis, candidate), the loops' winner under their strict <; lane 0
+ * works out the middle cut alongside. One lane walking all candidates in
+ * turn was most of choose's time. The lanes index s only with compile-time
+ * constants (a run-time index would put s in local memory) and pick their
+ * axis by comparison. The decision goes to *out from one lane; returns
+ * whether the node splits (on every lane). */
+__device__ __forceinline__ int kp_warp_choose(const ess_kd_plan &p, const int32_t lo[3], const int32_t hi[3],
+                                              const ess_kd_box *s, uint32_t lane, ess_kd_choice *out)
+{
+    const int N = p.bins, per = N - 1;
+    const int a = (int)lane / per, i = (int)lane % per + 1;
+    const bool mine = (int)lane < 3 * per;
+    const ess_kd_raster r = a == 0 ? p.r[0] : (a == 1 ? p.r[1] : p.r[2]);
+    uint64_t key = ~0ull;
+    int32_t k = -1;
+    ess_kd_box L, R;
+    ess_kd_box_clear(&L);
+    ess_kd_box_clear(&R);
+    if (mine) {
+        k = ess_kd_candidate(r, i, N);
+        /* candidates never decrease along i: a plane met again is the one
+         * just before */
+        const int32_t before = i > 1 ? ess_kd_candidate(r, i - 1, N) : -1;
+        if (k >= 0 && k != before) {
+            const bool cut = a == p.cut_axis;
+            const int q = cut ? ess_kd_bin(r, p.cut_cell, N) : N, nslots = N + cut;
+            const int first_right = i <= q ? i : i + 1;
+#pragma unroll
+            for (int aa = 0; aa < 3; aa++)
+#pragma unroll
+                for (int t = 0; t < KP_SMALL_SLOTS; t++) {
+                    const ess_kd_box &b = s[aa * KP_SMALL_SLOTS + t];
+                    if (aa != a || t >= nslots || ess_kd_box_empty(&b)) continue;
+                    if (t < first_right) ess_kd_box_union(&L, &b);
+                    else ess_kd_box_union(&R, &b);
+                }
+            if (!ess_kd_box_empty(&L) && !ess_kd_box_empty(&R))
+                key = (ess_kd_volume(L.lo, L.hi) + ess_kd_volume(R.lo, R.hi)) << 4 | (uint64_t)(a << 2 | i);
+        }
+    }
+    uint64_t best = key;
+#pragma unroll
+    for (int o = 16; o > 0; o >>= 1) {
+        const uint64_t other = __shfl_xor_sync(KD_FULL, best, o);
+        best = other < best ? other : best;
+    }
+    if (best != ~0ull && ess_kd_worth(ess_kd_volume(lo, hi), best >> 4)) {
+        if (key == best) {
+            ess_kd_choice ch;
+            ch.split = 1;
+            ch.axis = a;
+            ch.plane = k << ESS_KD_CELL_LOG;
+            ch.child[0] = L;
+            ch.child[1] = R;
+            *out = ch;
+        }
+        return 1;
+    }
+    /* the middle cut (ess_kd_choose_upto's fallback): slots up to the split
+     * bin's lower half are left */
+    int split = 0;
+    if (lane == 0) {
+        ess_kd_choice ch = kp_no_split();
+        if (p.cut_axis >= 0) {
+            const ess_kd_raster rc = p.cut_axis == 0 ? p.r[0] : (p.cut_axis == 1 ? p.r[1] : p.r[2]);
+            const int q = ess_kd_bin(rc, p.cut_cell, N);
+            ess_kd_box ML, MR;
+            ess_kd_box_clear(&ML);
+            ess_kd_box_clear(&MR);
+#pragma unroll
+            for (int aa = 0; aa < 3; aa++)
+#pragma unroll
+                for (int t = 0; t < KP_SMALL_SLOTS; t++) {
+                    const ess_kd_box &b = s[aa * KP_SMALL_SLOTS + t];
+                    if (aa != p.cut_axis || t > N || ess_kd_box_empty(&b)) continue;
+                    if (t <= q) ess_kd_box_union(&ML, &b);
+                    else ess_kd_box_union(&MR, &b);
+                }
+            if (!ess_kd_box_empty(&ML) && !ess_kd_box_empty(&MR)) {
+                ch.split = 1;
+                ch.axis = p.cut_axis;
+                ch.plane = p.cut_cell << ESS_KD_CELL_LOG;
+                ch.child[0] = ML;
+                ch.child[1] = MR;
+            }
+        }
+        *out = ch;
+        split = ch.split;
+    }
+    return __shfl_sync(KD_FULL, split, 0);
+}
+
 /* choose, a warp per node, and the chunk's child count (0 or 2 a node)
- * into node_part. A small node's cells are shared by the warp's lanes
- * (lane l takes l, l + 32) and their slot boxes united across the warp:
- * one thread walking up to 64 cells in turn was most of a level's
- * time on small volumes (bench/RESULTS.md, fifth session). Lane 0 decides;
- * a node with slots is lane 0's alone. */
+ * into node_part. At up to 4 bins every lane gets the node's slots: a small
+ * node's cells are shared by the warp's lanes (lane l takes l, l + 32)
+ * and their slot boxes united across the warp (one thread walking up to 64
+ * cells in turn was most of a level's time on small volumes,
+ * bench/RESULTS.md, fifth session); a larger one's are read from the
+ * reduce's slots, which the lanes then clear for the next level. The warp
+ * decides (kp_warp_choose). At more bins lane 0 decides from the slots in
+ * place (kp_choose_slots), as does it for a node that halts. */
 __global__ void __launch_bounds__(KP_THREADS, 2)
     kp_choose_kernel(const kp_node *nodes, const kp_head *h, const uint64_t *keys, const uint32_t *boxes,
                      ess_kd_box *slots, int N, uint32_t small, ess_kd_choice *dec, uint32_t *node_part,
@@ -297,17 +463,38 @@ __global__ void __launch_bounds__(KP_THREADS, 2)
     for (uint32_t j = lo + (threadIdx.x >> 5); j < hi; j += KP_THREADS / 32) {
         const kp_node *n = &nodes[j];
         int split = 0;
-        if (!n->halts && kp_small(*n, N, small)) {
-            ess_kd_box s[3 * KP_SMALL_SLOTS];
-            kp_small_slots(n, keys, boxes, lane, 32, s);
-            kp_warp_slots(s);
+        if (n->halts || N >= KP_SMALL_SLOTS) {
             if (lane == 0) {
-                dec[j] = ess_kd_choose_in(&n->plan, n->lo, n->hi, s, KP_SMALL_SLOTS);
+                dec[j] = kp_choose_slots(nodes, j, slots, N);
                 split = dec[j].split;
             }
-        } else if (lane == 0) {
-            dec[j] = kp_choose_slots(nodes, j, slots, N);
-            split = dec[j].split;
+        } else {
+            ess_kd_box s[KP_STAGE_BOXES];
+            if (kp_small(*n, N, small)) {
+                kp_small_slots(n, keys, boxes, lane, 32, s);
+                kp_warp_slots(s);
+            } else {
+                ess_kd_box *g = kp_slots_of(slots, j, N);
+#pragma unroll
+                for (int a = 0; a < 3; a++)
+#pragma unroll
+                    for (int t = 0; t < KP_SMALL_SLOTS; t++) {
+                        /* the node's N + 1 slots an axis (the next node's follow) */
+                        if (t <= N) s[a * KP_SMALL_SLOTS + t] = g[a * ESS_KD_MAX_SLOTS + t];
+                        else ess_kd_box_clear(&s[a * KP_SMALL_SLOTS + t]);
+                    }
+                /* every lane has read them: empty for the next level */
+                __syncwarp();
+                if (lane < KP_STAGE_BOXES && (int)(lane % KP_SMALL_SLOTS) <= N)
+                    ess_kd_box_clear(&g[(lane / KP_SMALL_SLOTS) * ESS_KD_MAX_SLOTS + lane % KP_SMALL_SLOTS]);
+            }
+            const ess_kd_plan plan = n->plan;
+            int32_t nlo[3], nhi[3];
+            for (int a = 0; a < 3; a++) {
+                nlo[a] = n->lo[a];
+                nhi[a] = n->hi[a];
+            }
+            split = kp_warp_choose(plan, nlo, nhi, s, lane, &dec[j]) && lane == 0;
         }
         sum += split ? 2u : 0u;
     }
@@ -374,7 +561,9 @@ __global__ void __launch_bounds__(KP_THREADS)
     }
     uint32_t big = 0;
     if (i < L.count && kp_emit_node(L, nodes, dec, child, S, out, next, i, &big)) atomicOr(&h[1].fail, 1u);
-    if (big) atomicAdd(&h[1].big, big);
+    /* one atomic a block: a thread's each met the others' on one address */
+    big = kp_block_sum<uint32_t>(big);
+    if (threadIdx.x == 0 && big) atomicAdd(&h[1].big, big);
     if (i < L.cells) kp_scatter_cell(i, keys, boxes, node_of, nodes, dec, child, S, nkeys, nboxes, nnode_of);
 }
 
@@ -598,7 +787,7 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
      * are known on the host, the later ones only bounded. */
     uint32_t count = 1, cells = (uint32_t)n, base = 0;
     int nb = 0, cc = K->cur, cn = 0;   /* node records d_lvl[nb]; cells keys[cc]/boxes[cc], node_of[cn] */
-    int level = 1;
+    int level = 1, nlev = KP_BATCH;   /* levels in the next batch */
     /* once a level has no big node, no later one has (a small node's
      * children are small), and their reduces would return at once: the
      * batches after that launch none */
@@ -609,18 +798,18 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
         /* level level + k holds at most min(cells, count 2^k) nodes: every
          * node owns a cell, and cells only leave */
         uint32_t bound[KP_BATCH + 1];
-        for (int k = 0; k <= KP_BATCH; k++) {
+        for (int k = 0; k <= nlev; k++) {
             uint64_t b = (uint64_t)count << k;
             bound[k] = (uint32_t)(b < cells ? b : cells);
         }
-        st = kp_level_arrays(c, bound[KP_BATCH], N, nb, count, err);
+        st = kp_level_arrays(c, bound[nlev], N, nb, count, err);
         if (st) return st;
         const unsigned rblocks = kd_blocks(((uint64_t)cells + KP_CH - 1) / KP_CH * 32, KP_THREADS);
         const unsigned cblocks = kd_blocks(cells, KP_THREADS);
         ess_kd_choice *dec = (ess_kd_choice *)K->d_dec;
         uint32_t *child = (uint32_t *)K->d_child;
         ess_kd_box *slots = (ess_kd_box *)K->d_slots;
-        for (int k = 0; k < KP_BATCH; k++) {
+        for (int k = 0; k < nlev; k++) {
             kp_head *h = &W.heads[level + k];
             const kp_node *nodes = (const kp_node *)K->d_lvl[nb];
             kp_node *next = (kp_node *)K->d_lvl[nb ^ 1];
@@ -649,9 +838,9 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
         /* the batch's headers: every level checked as the per-level loop did */
         kp_head hh[KP_BATCH + 1];
         ESS_CU(err, ess_cuda_copy(c, hh, &W.heads[level], sizeof hh, cudaMemcpyDeviceToHost),
-               "cuda kd parallel levels %d..%d (%u nodes, %u cells at the first)", level, level + KP_BATCH - 1, count,
+               "cuda kd parallel levels %d..%d (%u nodes, %u cells at the first)", level, level + nlev - 1, count,
                cells);
-        for (int k = 0; k < KP_BATCH; k++) {
+        for (int k = 0; k < nlev; k++) {
             const kp_head &a = hh[k], &b = hh[k + 1];
             if (b.fail || b.count > 2 * a.count || b.count > bound[k + 1] || b.cells > a.cells ||
                 (b.count == 0) != (b.cells == 0) || b.base != a.base + a.count || (uint64_t)b.base + b.count > out_nodes ||
@@ -660,11 +849,15 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
                                 "cuda kd parallel: level %d of %u nodes and %u cells gave %u and %u%s", level + k,
                                 a.count, a.cells, b.count, b.cells, b.fail ? " (arrays too small)" : "");
         }
-        count = hh[KP_BATCH].count;
-        cells = hh[KP_BATCH].cells;
-        big = hh[KP_BATCH].big != 0;
-        base = hh[KP_BATCH].base;
-        level += KP_BATCH;
+        count = hh[nlev].count;
+        cells = hh[nlev].cells;
+        big = hh[nlev].big != 0;
+        base = hh[nlev].base;
+        level += nlev;
+        /* a tree whose levels have begun to shrink ends soon: half a batch
+         * then, since levels past its end still cost their launches (N-body
+         * 256^3 ran 32 levels of kernels for its 26) */
+        nlev = count < hh[0].count ? KP_BATCH / 2 : KP_BATCH;
     }
     ESS_CU(err, cudaEventRecord(K->ev[1], c->stream), "cudaEventRecord(cuda kd split)");
     ESS_CU(err, cudaEventSynchronize(K->ev[1]), "cuda kd parallel split");

@@ -113,6 +113,43 @@ static void test_device_out_of_range(void **state)
     assert_false(info.available);
 }
 
+/* A tuning knob set to a value it does not know fails create() with
+ * ESS_E_USAGE naming the knob and the value; valid and empty values
+ * create a context. */
+static void test_bad_knob(void **state)
+{
+    (void)state;
+    const ess_backend_v1 *be = cuda_or_skip();
+    static const char *const bad[][2] = {{"ESSBENCH_CUDA_TREE", "lanes"},      {"ESSBENCH_CUDA_BLOCK", "512"},
+                                         {"ESSBENCH_CUDA_SMEM_TF", "yes"},     {"ESSBENCH_CUDA_PACKED", "00"},
+                                         {"ESSBENCH_CUDA_KD_NO_PDL", "true"}, {"ESSBENCH_CUDA_LINEAR", "off"},
+                                         {"ESSBENCH_CUDA_KD_SMALL", "12x"},   {"ESSBENCH_CUDA_KD_SMALL", "-1"},
+                                         {"ESSBENCH_CUDA_KD_SMALL", "1048577"}};
+    ess_backend_config cfg = {0, 0, ESS_FILTER_HW, 1};
+    for (size_t k = 0; k < sizeof bad / sizeof bad[0]; k++) {
+        setenv(bad[k][0], bad[k][1], 1);
+        void *ctx = NULL;
+        ess_error err;
+        err.msg[0] = '\0';
+        const ess_status st = be->create(&cfg, &ctx, NULL, &err);
+        unsetenv(bad[k][0]);
+        if (st != ESS_E_USAGE || ctx || !strstr(err.msg, bad[k][0]) || !strstr(err.msg, bad[k][1]))
+            fail_msg("%s=%s: status %d, message '%s'", bad[k][0], bad[k][1], (int)st, err.msg);
+    }
+    static const char *const good[][2] = {{"ESSBENCH_CUDA_TREE", "spans"}, {"ESSBENCH_CUDA_TREE", ""},
+                                          {"ESSBENCH_CUDA_BLOCK", "256"},  {"ESSBENCH_CUDA_KD_SMALL", "1048576"},
+                                          {"ESSBENCH_CUDA_KD_SMALL", "0"}};
+    for (size_t k = 0; k < sizeof good / sizeof good[0]; k++) {
+        setenv(good[k][0], good[k][1], 1);
+        void *ctx = NULL;
+        ess_error err;
+        const ess_status st = be->create(&cfg, &ctx, NULL, &err);
+        unsetenv(good[k][0]);
+        if (st != ESS_OK) fail_msg("%s=%s: status %d, message '%s'", good[k][0], good[k][1], (int)st, err.msg);
+        be->destroy(ctx);
+    }
+}
+
 /* ------------------------------------------------------------------------ */
 /* Occupancy: brute force (ref_occupancy of support.h, independent of the
  * production rule) and the OpenMP backend, every voxel type, linear and
@@ -592,6 +629,7 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_no_device),
         cmocka_unit_test(test_device_out_of_range),
+        cmocka_unit_test(test_bad_knob),
         cmocka_unit_test(test_classify_matches),
         cmocka_unit_test(test_grid_matches),
         cmocka_unit_test(test_grid_equals_naive_gpu),

@@ -76,6 +76,50 @@ static void cuda_destroy(void *ctx)
     free(c);
 }
 
+/* A tuning knob's value: NULL when unset or empty (the default). */
+static const char *cuda_knob(const char *name)
+{
+    const char *v = getenv(name);
+    return v && *v ? v : NULL;
+}
+
+/* Whether v (set) is one of the words of the space-separated list. */
+static int cuda_knob_is(const char *v, const char *words)
+{
+    const size_t n = strlen(v);
+    for (const char *w = words; *w;) {
+        const size_t m = strcspn(w, " ");
+        if (m == n && strncmp(w, v, n) == 0) return 1;
+        w += m;
+        w += *w == ' ';
+    }
+    return 0;
+}
+
+/* The tuning knobs' values, checked before anything is made: a typo in a
+ * job script fails the run with the knob's name instead of measuring the
+ * default unnoticed. */
+static ess_status cuda_check_knobs(ess_error *err)
+{
+    static const char *const words[][2] = {{"ESSBENCH_CUDA_BLOCK", "128 256"},   {"ESSBENCH_CUDA_SMEM_TF", "0 1"},
+                                           {"ESSBENCH_CUDA_TREE", "lane warp spans"}, {"ESSBENCH_CUDA_PACKED", "0 1"},
+                                           {"ESSBENCH_CUDA_KD_NO_PDL", "0 1"},  {"ESSBENCH_CUDA_LINEAR", "0 1"}};
+    for (size_t k = 0; k < sizeof words / sizeof words[0]; k++) {
+        const char *v = cuda_knob(words[k][0]);
+        if (v && !cuda_knob_is(v, words[k][1]))
+            return ess_fail(err, ESS_E_USAGE, "cuda: %s=%s is not one of: %s", words[k][0], v, words[k][1]);
+    }
+    const char *ks = cuda_knob("ESSBENCH_CUDA_KD_SMALL");
+    if (ks) {
+        char *end = NULL;
+        const unsigned long v = strtoul(ks, &end, 10);
+        if (*ks < '0' || *ks > '9' || *end || v > (1ul << 20))
+            return ess_fail(err, ESS_E_USAGE, "cuda: ESSBENCH_CUDA_KD_SMALL=%s is not a number of cells from 0 to %lu",
+                            ks, 1ul << 20);
+    }
+    return ESS_OK;
+}
+
 static ess_status cuda_create(const ess_backend_config *cfg, void **ctx, ess_device_info *info,
                               ess_error *err)
 {
@@ -86,35 +130,38 @@ static ess_status cuda_create(const ess_backend_config *cfg, void **ctx, ess_dev
     int device = cfg ? cfg->device : 0;
     cuda_describe_prop(device, info, &prop);
     if (!info->available) return ess_fail(err, ESS_E_BACKEND, "cuda: %s", info->reason);
+    ess_status knobs = cuda_check_knobs(err);
+    if (knobs) return knobs;
 
     ess_cuda_ctx *c = (ess_cuda_ctx *)calloc(1, sizeof *c);
     if (!c) return ess_fail(err, ESS_E_NOMEM, "cuda: out of host memory for the context");
     c->device = device;
     c->filter = cfg ? cfg->filter : ESS_FILTER_HW;
     c->will_render = cfg ? cfg->will_render : 1;
-    /* Tuning knobs (see render.cu); anything else keeps the default. */
-    const char *blk = getenv("ESSBENCH_CUDA_BLOCK"), *stf = getenv("ESSBENCH_CUDA_SMEM_TF");
+    /* Tuning knobs (see render.cu), their values checked above; unset or
+     * empty keeps the default. */
+    const char *blk = cuda_knob("ESSBENCH_CUDA_BLOCK"), *stf = cuda_knob("ESSBENCH_CUDA_SMEM_TF");
     c->render_block = blk && strcmp(blk, "256") == 0 ? 256u : 128u;
     c->smem_tf = stf && strcmp(stf, "1") == 0;
-    const char *tm = getenv("ESSBENCH_CUDA_TREE");
+    const char *tm = cuda_knob("ESSBENCH_CUDA_TREE");
     c->tree_mode = !tm                        ? TREE_AUTO
                    : strcmp(tm, "lane") == 0  ? TREE_LANE
                    : strcmp(tm, "warp") == 0  ? TREE_WARP
                    : strcmp(tm, "spans") == 0 ? TREE_SPANS
                                               : TREE_AUTO;
-    const char *pk = getenv("ESSBENCH_CUDA_PACKED");
+    const char *pk = cuda_knob("ESSBENCH_CUDA_PACKED");
     c->classify_packed = !(pk && strcmp(pk, "0") == 0);
     /* the k-d builder's small nodes (kd_parallel.cu), chosen by a warp
      * from their cells: at most ESSBENCH_CUDA_KD_SMALL cells (0: none, the
      * reduce folds every node), KP_SMALL unless set to a number up to
      * 2^20 */
-    const char *ks = getenv("ESSBENCH_CUDA_KD_SMALL");
+    const char *ks = cuda_knob("ESSBENCH_CUDA_KD_SMALL");
     char *ks_end = NULL;
     const unsigned long ksv = ks ? strtoul(ks, &ks_end, 10) : KP_SMALL;
     c->kd_small = ks && (ks_end == ks || *ks_end || ksv > (1ul << 20)) ? KP_SMALL : (unsigned)ksv;
     /* The k-d builder's level launches (kd_parallel.cu): 1 turns PDL off,
      * otherwise the first build decides from the loaded code. */
-    const char *np = getenv("ESSBENCH_CUDA_KD_NO_PDL");
+    const char *np = cuda_knob("ESSBENCH_CUDA_KD_NO_PDL");
     c->kd_pdl = np && strcmp(np, "1") == 0 ? 0 : -1;
     snprintf(c->device_name, sizeof c->device_name, "%s", info->name);
     c->total_mem = prop.totalGlobalMem;

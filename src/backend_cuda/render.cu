@@ -11,7 +11,8 @@
  * sample count is summed per warp with shuffles and added with one atomic
  * per warp.
  *
- * Tuning knobs (environment, read at create; the defaults are what
+ * Tuning knobs (environment, read at create, which fails on a value not
+ * listed here; unset or empty: the default; the defaults are what
  * bench/RESULTS.md measured best on an H100): ESSBENCH_CUDA_BLOCK = 128 |
  * 256 threads per block, ESSBENCH_CUDA_SMEM_TF = 0 | 1 (TF alpha pairs in
  * shared memory when the table has at most ESS_TF_SHARED_MAX_ENTRIES: a
@@ -20,8 +21,9 @@
  * warp for k-d trees and LBVHs, spans for hybrids of 2 to
  * 2 * ESS_CUDA_SPANS - 1 nodes, lane for larger ones, and a hybrid of one
  * leaf walks that leaf's cells alone). The other knobs:
- * ESSBENCH_CUDA_PACKED = 0 (classify.cu), ESSBENCH_CUDA_LINEAR = 0
- * (volume.cu), ESSBENCH_CUDA_KD_NO_PDL = 1 (kd_parallel.cu). */
+ * ESSBENCH_CUDA_PACKED = 0 | 1 (classify.cu), ESSBENCH_CUDA_LINEAR = 0 | 1
+ * (volume.cu), ESSBENCH_CUDA_KD_NO_PDL = 0 | 1 and ESSBENCH_CUDA_KD_SMALL =
+ * 0 .. 2^20 cells (kd_parallel.cu). */
 #include <stdlib.h>
 #include <string.h>
 

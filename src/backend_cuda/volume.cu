@@ -294,7 +294,7 @@ ess_status ess_cuda_load_volume(void *ctx, const ess_volume *vol, ess_phases *ph
      * leaves the reserve free, and a failure to get it is not an error (the
      * texture path computes the same). ESSBENCH_CUDA_LINEAR=0 turns it off
      * (tests use it to run the texture path). */
-    const char *lin_env = getenv("ESSBENCH_CUDA_LINEAR");
+    const char *lin_env = getenv("ESSBENCH_CUDA_LINEAR"); /* its value checked at create (backend.cu) */
     int want_linear = !c->will_render || !(lin_env && strcmp(lin_env, "0") == 0);
     if (want_linear && cudaMemGetInfo(&free_b, &total_b) == cudaSuccess &&
         (!c->will_render || lin_bytes + (double)ESS_CUDA_RESERVE_BYTES <= (double)free_b)) {

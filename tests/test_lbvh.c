@@ -405,6 +405,34 @@ static void compare_images(const ess_backend_v1 *be, const char *label)
 
 IMAGE_TESTS(compare_images)
 
+/* A GPU tree of over a million nodes (32 MB, bricks of 2^3 on noise): every
+ * node checked against the reference bricks as in check_case, so that the
+ * CUDA build is held to the reference at a size the other cases do not
+ * reach (its sort, its Karras splits and its download of many pages). */
+static void test_cuda_large_tree(void **state)
+{
+    (void)state;
+    const ess_backend_v1 *be = load_backend("cuda");
+    if (!be) skip();   /* no plugin or no device */
+    const uint64_t d[3] = {161, 160, 159};
+    void *buf = make_voxels(d, ESS_VOXEL_U8, PATTERN_NOISE, 31);
+    scene s;
+    scene_wrap(&s, buf, d, ESS_VOXEL_U8);
+    make_tf(s.vol.value_min, s.vol.value_max > s.vol.value_min ? s.vol.value_max : s.vol.value_min + 1, 32, 1, &s.tf);
+    scene_start(&s, be);
+    uint8_t *mask = ref_occupancy(&s.vol, &s.tf, NULL);
+    ref_bricks r = ref_bricks_of(&s.vol, mask, 2);
+    ess_accel acc;
+    build_lbvh(s.be, s.ctx, 2, &s.vol, &acc);
+    if (!(acc.tree.count > 1000000u)) fprintf(stderr, "large tree: %u nodes\n", acc.tree.count);
+    assert_true(acc.tree.count > 1000000u);
+    check_tree(&acc.tree, &s.vol, 2, &r);
+    ess_accel_free(&acc);
+    free(r.flag);
+    free(mask);
+    scene_close(&s);
+}
+
 /* A sparse volume (two small cubes): the tree must actually skip samples. */
 static void test_tree_skips(void **state)
 {
@@ -442,6 +470,7 @@ int main(void)
         cmocka_unit_test(test_tree_skips),
         cmocka_unit_test(test_images_omp),
         cmocka_unit_test(test_images_cuda),
+        cmocka_unit_test(test_cuda_large_tree),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

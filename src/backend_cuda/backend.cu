@@ -153,12 +153,10 @@ static ess_status cuda_create(const ess_backend_config *cfg, void **ctx, ess_dev
     c->classify_packed = !(pk && strcmp(pk, "0") == 0);
     /* the k-d builder's small nodes (kd_parallel.cu), chosen by a warp
      * from their cells: at most ESSBENCH_CUDA_KD_SMALL cells (0: none, the
-     * reduce folds every node), KP_SMALL unless set to a number up to
-     * 2^20 */
+     * reduce folds every node; a number up to 2^20, checked above),
+     * KP_SMALL unless set */
     const char *ks = cuda_knob("ESSBENCH_CUDA_KD_SMALL");
-    char *ks_end = NULL;
-    const unsigned long ksv = ks ? strtoul(ks, &ks_end, 10) : KP_SMALL;
-    c->kd_small = ks && (ks_end == ks || *ks_end || ksv > (1ul << 20)) ? KP_SMALL : (unsigned)ksv;
+    c->kd_small = ks ? (unsigned)strtoul(ks, NULL, 10) : KP_SMALL;
     /* The k-d builder's level launches (kd_parallel.cu): 1 turns PDL off,
      * otherwise the first build decides from the loaded code. */
     const char *np = cuda_knob("ESSBENCH_CUDA_KD_NO_PDL");

@@ -103,13 +103,13 @@ echo "data at ${SECONDS}s: $(ls $DATA)"
 cat "$OUT/ab.txt" 2>/dev/null
 kd() { # label build env-assignment set structure
     local js=$T/kd-$1-$4-$5-$RANDOM.json dev=0 p v
-    if env $3 ESSBENCH_PLUGIN_PATH=$2 CUDA_MODULE_LOADING=EAGER $2/essbench run --backend cuda --volume "$vol" \
+    if env $3 ESSBENCH_PLUGIN_PATH=$2 CUDA_MODULE_LOADING=EAGER timeout 60 $2/essbench run --backend cuda --volume "$vol" \
         --tf "$tf" --structure $5 --size 64x64 --frames 1 --stats $js >/dev/null 2>$T/kd-err.txt; then
-        for p in classify cells split compact morton sort hierarchy boxes layout; do
+        for p in classify cells split tasks order numbering compact morton sort hierarchy boxes layout; do
             v=$(phase_of $js $p)
             dev=$(awk -v a=$dev -v b=${v:-0} 'BEGIN { printf "%.4f", a + b }')
         done
-        echo "KD $1 $4 $5 dev_ms=$dev split=$(phase_of $js split) nodes=$(scripts/json-field.sh $js nodes)" \
+        echo "KD $1 $4 $5 dev_ms=$dev split=$(phase_of $js split) tasks=$(phase_of $js tasks) order=$(phase_of $js order) numbering=$(phase_of $js numbering) nodes=$(scripts/json-field.sh $js nodes)" \
              "total_ms=$(scripts/json-field.sh $js total_ms)"
     else
         echo "KD $1 $4 $5 FAILED $(tail -2 $T/kd-err.txt)"

@@ -124,7 +124,7 @@ static void test_bad_knob(void **state)
                                          {"ESSBENCH_CUDA_SMEM_TF", "yes"},     {"ESSBENCH_CUDA_PACKED", "00"},
                                          {"ESSBENCH_CUDA_KD_NO_PDL", "true"}, {"ESSBENCH_CUDA_LINEAR", "off"},
                                          {"ESSBENCH_CUDA_KD_SMALL", "12x"},   {"ESSBENCH_CUDA_KD_SMALL", "-1"},
-                                         {"ESSBENCH_CUDA_KD_SMALL", "1048577"}};
+                                         {"ESSBENCH_CUDA_KD_SMALL", "1048577"}, {"ESSBENCH_CUDA_KD_TASKS", "all"}};
     ess_backend_config cfg = {0, 0, ESS_FILTER_HW, 1};
     for (size_t k = 0; k < sizeof bad / sizeof bad[0]; k++) {
         setenv(bad[k][0], bad[k][1], 1);
@@ -138,7 +138,7 @@ static void test_bad_knob(void **state)
     }
     static const char *const good[][2] = {{"ESSBENCH_CUDA_TREE", "spans"}, {"ESSBENCH_CUDA_TREE", ""},
                                           {"ESSBENCH_CUDA_BLOCK", "256"},  {"ESSBENCH_CUDA_KD_SMALL", "1048576"},
-                                          {"ESSBENCH_CUDA_KD_SMALL", "0"}};
+                                          {"ESSBENCH_CUDA_KD_SMALL", "0"},   {"ESSBENCH_CUDA_KD_TASKS", "0"}};
     for (size_t k = 0; k < sizeof good / sizeof good[0]; k++) {
         setenv(good[k][0], good[k][1], 1);
         void *ctx = NULL;

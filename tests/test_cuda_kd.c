@@ -483,12 +483,16 @@ static void test_builders_agree(void **state)
  * wide, and the output and level arrays grow during the build. The
  * parallel builder also with other small-node thresholds
  * (ESSBENCH_CUDA_KD_SMALL: 0, every node's slots by the reduce; 64, the
- * old default; 1024, more nodes chosen from their cells by a warp). */
+ * old default; 1024, more nodes chosen from their cells by a warp) and
+ * other task thresholds (ESSBENCH_CUDA_KD_TASKS: 0, no tasks; 64, the
+ * levels down to nodes of 64 cells; 2^20, all of it as tasks). */
 static void test_large(void **state)
 {
     (void)state;
     const ess_backend_v1 *gpu = cuda_or_skip();
-    static const char *smalls[] = {"0", "64", "1024"};
+    static const char *knobs[][2] = {{"ESSBENCH_CUDA_KD_SMALL", "0"},    {"ESSBENCH_CUDA_KD_SMALL", "64"},
+                                     {"ESSBENCH_CUDA_KD_SMALL", "1024"}, {"ESSBENCH_CUDA_KD_TASKS", "0"},
+                                     {"ESSBENCH_CUDA_KD_TASKS", "64"},   {"ESSBENCH_CUDA_KD_TASKS", "1048576"}};
     static const vol_case big[] = {
         {{203, 150, 121}, ESS_VOXEL_U8, PATTERN_BLOBS, 0, 0, 0.6},
         {{160, 130, 97}, ESS_VOXEL_U8, PATTERN_NOISE, 0, 0, 0.995},
@@ -516,14 +520,14 @@ static void test_large(void **state)
             ess_accel_free(&ap);
         }
         gpu->destroy(ctx);
-        for (size_t t = 0; t < sizeof smalls / sizeof smalls[0]; t++) {
-            setenv("ESSBENCH_CUDA_KD_SMALL", smalls[t], 1);
+        for (size_t t = 0; t < sizeof knobs / sizeof knobs[0]; t++) {
+            setenv(knobs[t][0], knobs[t][1], 1);
             ctx = open_ctx(gpu, &f.vol, &f.tf, ESS_FILTER_SW);
-            unsetenv("ESSBENCH_CUDA_KD_SMALL");
+            unsetenv(knobs[t][0]);
             for (size_t v = 0; v < NVARIANTS; v++) {
                 char what[96];
-                snprintf(what, sizeof what, "large case %zu %s, ESSBENCH_CUDA_KD_SMALL=%s", c, variants[v].name,
-                         smalls[t]);
+                snprintf(what, sizeof what, "large case %zu %s, %s=%s", c, variants[v].name, knobs[t][0],
+                         knobs[t][1]);
                 ess_build_params pp = kd_params(v, 4, ESS_KD_BUILDER_PARALLEL);
                 ess_accel ap;
                 build_tree(gpu, ctx, &pp, &ap, NULL);
@@ -584,13 +588,16 @@ static void test_paths_and_rebuilds(void **state)
     /* the packed uint8 kernel, the generic kernel on the linear copy, the
      * generic kernel on the texture: the same mask, the same tree; and the
      * builder's level kernels launched plainly instead of by PDL, and
-     * without small nodes or with every node of up to 4096 cells small */
+     * without small nodes or with every node of up to 4096 cells small,
+     * and without tasks or with tasks only below single cells */
     static const char *envs[][2] = {{NULL, NULL},
                                     {"ESSBENCH_CUDA_PACKED", "0"},
                                     {"ESSBENCH_CUDA_LINEAR", "0"},
                                     {"ESSBENCH_CUDA_KD_NO_PDL", "1"},
                                     {"ESSBENCH_CUDA_KD_SMALL", "0"},
-                                    {"ESSBENCH_CUDA_KD_SMALL", "4096"}};
+                                    {"ESSBENCH_CUDA_KD_SMALL", "4096"},
+                                    {"ESSBENCH_CUDA_KD_TASKS", "0"},
+                                    {"ESSBENCH_CUDA_KD_TASKS", "1"}};
     for (size_t e = 0; e < sizeof envs / sizeof envs[0]; e++) {
         if (envs[e][0]) setenv(envs[e][0], envs[e][1], 1);
         void *ctx = open_ctx(gpu, &f.vol, &f.tf, ESS_FILTER_SW);

@@ -45,6 +45,7 @@ struct params {
     int N, deep;
     uint64_t mls3;
     uint32_t small = KP_SMALL;   /* kp_small's threshold */
+    uint32_t tasks = 0;          /* kp_wide's threshold (0: no tasks) */
 };
 
 static void cell_box(const cells &C, size_t i, ess_kd_box *b)
@@ -96,6 +97,7 @@ static int ref_build(std::vector<ref_node> &out, const cells &C, const std::vect
 
 struct level_stats {
     uint64_t small_nodes = 0, slot_nodes = 0;   /* nodes chosen by each path */
+    uint64_t task_nodes = 0;                    /* nodes the tasks made */
 };
 
 /* A small node's slots from 32 lanes' shares of its cells (lane l: cells
@@ -118,6 +120,82 @@ static void check_lane_shares(const kp_node &m, const cells &C)
         }
 }
 
+
+/* The tasks below level L's nodes (kd_parallel.cu's kp_task_kernel, one
+ * task at a time): pool ids 0.. are the level's nodes, a split task's
+ * children take the next pair; the tasks run in a random order, as the
+ * GPU's warps take them, and move their cells as a warp does (the left
+ * side in order from the segment's start, the right side backwards from
+ * its end, into the other buffer). Then kp_tail_layout numbers them after
+ * out[0, L.base). */
+static void tasks_build(const kp_level &L, const std::vector<kp_node> &nodes, const cells &C,
+                        std::vector<ess_node> &out, std::mt19937_64 &rng, level_stats *st)
+{
+    const uint32_t roots = (uint32_t)nodes.size(), n = (uint32_t)C.keys.size();
+    std::vector<kp_task> pool(2 * (size_t)n + roots);
+    std::vector<ess_build_node> built(pool.size());
+    for (uint32_t j = 0; j < roots; j++) {
+        for (int a = 0; a < 3; a++) {
+            pool[j].lo[a] = nodes[j].lo[a];
+            pool[j].hi[a] = nodes[j].hi[a];
+        }
+        pool[j].seg_begin = nodes[j].seg_begin;
+        pool[j].seg_count = nodes[j].seg_count;
+        pool[j].depth = nodes[j].depth;
+    }
+    cells buf[2] = {C, C};
+    std::vector<uint32_t> ready;
+    for (uint32_t j = 0; j < roots; j++) ready.push_back(j);
+    uint32_t used = roots;
+    const int32_t depth0 = nodes[0].depth;
+    while (!ready.empty()) {
+        const size_t pick = rng() % ready.size();
+        const uint32_t t = ready[pick];
+        ready[pick] = ready.back();
+        ready.pop_back();
+        const kp_node m = kp_task_node(pool[t], L);
+        /* the level's own records agree with what a task recomputes */
+        if (t < roots) {
+            assert_int_equal(m.halts, nodes[t].halts);
+            assert_memory_equal(&m.plan, &nodes[t].plan, sizeof m.plan);
+        }
+        const cells &src = buf[(m.depth - depth0) & 1];
+        cells &dst = buf[(m.depth - depth0 + 1) & 1];
+        ess_build_node &o = built[t];
+        for (int a = 0; a < 3; a++) {
+            o.lo[a] = m.lo[a];
+            o.hi[a] = m.hi[a];
+        }
+        o.child = 0;
+        st->task_nodes++;
+        if (m.halts) continue;
+        ess_kd_box s[3 * KP_SMALL_SLOTS];
+        kp_small_slots_of(&m, kp_cells{src.keys.data(), src.boxes.data()}, 0, 1, s);
+        const ess_kd_choice d = ess_kd_choose_upto(&m.plan, m.lo, m.hi, s, KP_SMALL_SLOTS, KP_SMALL_SLOTS - 1);
+        if (!d.split) continue;
+        uint32_t nl = 0, nr = 0;
+        for (uint32_t i = m.seg_begin; i < m.seg_begin + m.seg_count; i++) {
+            const bool left = kd_cell_axis(src.keys[i], d.axis) < (d.plane >> ESS_KD_CELL_LOG);
+            const uint32_t at = left ? m.seg_begin + nl++ : m.seg_begin + m.seg_count - 1 - nr++;
+            dst.keys[at] = src.keys[i];
+            dst.boxes[at] = src.boxes[i];
+        }
+        assert_true(nl > 0 && nr > 0);
+        kp_task kids[2];
+        kp_task_children(m, d, nl, kids);
+        assert_true(used + 2 <= pool.size());
+        pool[used] = kids[0];
+        pool[used + 1] = kids[1];
+        o.child = used;
+        ready.push_back(used);
+        ready.push_back(used + 1);
+        used += 2;
+    }
+    out.resize((size_t)L.base + used);
+    std::vector<uint32_t> order(used);
+    assert_int_equal(kp_tail_layout(out.data(), L.base, built.data(), roots, used, order.data()), 0);
+}
+
 static std::vector<ess_node> level_build(cells C, const params &P, level_stats *st)
 {
     const uint32_t n = (uint32_t)C.keys.size();
@@ -126,6 +204,7 @@ static std::vector<ess_node> level_build(cells C, const params &P, level_stats *
     memset(&L, 0, sizeof L);
     L.N = P.N;
     L.small = P.small;
+    L.tasks = P.tasks;
     L.deep = P.deep;
     L.mls3 = P.mls3;
     L.out_cap = (uint32_t)out.size();
@@ -150,8 +229,15 @@ static std::vector<ess_node> level_build(cells C, const params &P, level_stats *
     root.halts = ess_kd_halts(L.root_vol, 1, P.deep, L.root_vol);
     std::vector<kp_node> nodes(1, root);
     std::vector<uint32_t> node_of(n, 0u);
-    kp_head h = {1u, n, 0u, 0u, (uint32_t)kp_big(root, P.N, P.small), 0u};
+    kp_head h = {1u, n, 0u, 0u, (uint32_t)kp_big(root, P.N, P.small), (uint32_t)kp_wide(root, P.N, P.tasks)};
+    std::mt19937_64 rng(n);
     while (h.count) {
+        if (!h.wide) {
+            /* a level of narrow nodes only: the tasks build the rest */
+            L.base = h.base;
+            tasks_build(L, nodes, C, out, rng, st);
+            return out;
+        }
         L.count = h.count;
         L.cells = h.cells;
         L.base = h.base;
@@ -191,15 +277,18 @@ static std::vector<ess_node> level_build(cells C, const params &P, level_stats *
         for (uint32_t i = 0; i < h.cells; i++)
             S[i + 1] = S[i] + kp_side(C.keys.data(), node_of.data(), dec.data(), i);
         std::vector<kp_node> next(L.next_cap);
-        uint32_t next_big = 0;
+        uint32_t next_big = 0, next_wide = 0;
         for (uint32_t j = 0; j < h.count; j++) {
-            uint32_t b = 0;
+            uint32_t b = 0, w = 0;
             assert_int_equal(
-                kp_emit_node(L, nodes.data(), dec.data(), child.data(), S.data(), out.data(), next.data(), j, &b), 0);
+                kp_emit_node(L, nodes.data(), dec.data(), child.data(), S.data(), out.data(), next.data(), j, &b, &w),
+                0);
             next_big += b;
+            next_wide += w;
         }
         kp_head nh = kp_next_head(L, child.data(), S.data());
-        nh.big = next_big;   /* the emit kernel's atomic sum */
+        nh.big = next_big;   /* the emit kernel's atomic sums */
+        nh.wide = next_wide;
         cells D;
         D.keys.assign(nh.cells, 0u);
         D.boxes.assign(nh.cells, 0u);
@@ -323,6 +412,11 @@ static void test_level_loop_matches_recursion(void **state)
         {4, 1, 32ull * 32 * 32, 0},   /* slot path only (no small nodes: ESSBENCH_CUDA_KD_SMALL=0) */
         {4, 1, 32ull * 32 * 32, 1024},/* small nodes of up to 1024 cells */
         {3, 0, 0, 64},                /* kd-shallow, odd bins, up to 64 */
+        {4, 1, 32ull * 32 * 32, KP_SMALL, 64},      /* kd-mls32, the tasks below 64 cells */
+        {4, 0, 0, KP_SMALL, 1},                     /* kd-shallow, tasks only for single cells */
+        {2, 1, 0, KP_SMALL, 1u << 20},              /* deep, all of it as tasks */
+        {4, 1, 32ull * 32 * 32, 0, 300},            /* tasks beside the slot path only */
+        {8, 1, 32ull * 32 * 32, KP_SMALL, 4096},    /* bins > 4: no tasks */
     };
     level_stats st;
     int cases = 0;
@@ -336,8 +430,9 @@ static void test_level_loop_matches_recursion(void **state)
     /* both ways of filling slots were exercised */
     assert_true(st.small_nodes > 100);
     assert_true(st.slot_nodes > 100);
-    printf("# %d cases, %llu nodes chosen from registers, %llu from slots\n", cases,
-           (unsigned long long)st.small_nodes, (unsigned long long)st.slot_nodes);
+    assert_true(st.task_nodes > 1000);
+    printf("# %d cases, %llu nodes chosen from registers, %llu from slots, %llu by tasks\n", cases,
+           (unsigned long long)st.small_nodes, (unsigned long long)st.slot_nodes, (unsigned long long)st.task_nodes);
 }
 
 static void test_chunks_tile_the_items(void **state)

@@ -109,13 +109,15 @@ static ess_status cuda_check_knobs(ess_error *err)
         if (v && !cuda_knob_is(v, words[k][1]))
             return ess_fail(err, ESS_E_USAGE, "cuda: %s=%s is not one of: %s", words[k][0], v, words[k][1]);
     }
-    const char *ks = cuda_knob("ESSBENCH_CUDA_KD_SMALL");
-    if (ks) {
+    static const char *const counts[] = {"ESSBENCH_CUDA_KD_SMALL", "ESSBENCH_CUDA_KD_TASKS"};
+    for (size_t k = 0; k < sizeof counts / sizeof counts[0]; k++) {
+        const char *ks = cuda_knob(counts[k]);
+        if (!ks) continue;
         char *end = NULL;
         const unsigned long v = strtoul(ks, &end, 10);
         if (*ks < '0' || *ks > '9' || *end || v > (1ul << 20))
-            return ess_fail(err, ESS_E_USAGE, "cuda: ESSBENCH_CUDA_KD_SMALL=%s is not a number of cells from 0 to %lu",
-                            ks, 1ul << 20);
+            return ess_fail(err, ESS_E_USAGE, "cuda: %s=%s is not a number of cells from 0 to %lu", counts[k], ks,
+                            1ul << 20);
     }
     return ESS_OK;
 }
@@ -157,6 +159,10 @@ static ess_status cuda_create(const ess_backend_config *cfg, void **ctx, ess_dev
      * KP_SMALL unless set */
     const char *ks = cuda_knob("ESSBENCH_CUDA_KD_SMALL");
     c->kd_small = ks ? (unsigned)strtoul(ks, NULL, 10) : KP_SMALL;
+    /* its narrow nodes, below which tasks build the tree: at most
+     * ESSBENCH_CUDA_KD_TASKS cells (0: no tasks), KP_TASKS unless set */
+    const char *kt = cuda_knob("ESSBENCH_CUDA_KD_TASKS");
+    c->kd_tasks = kt ? (unsigned)strtoul(kt, NULL, 10) : KP_TASKS;
     /* The k-d builder's level launches (kd_parallel.cu): 1 turns PDL off,
      * otherwise the first build decides from the loaded code. */
     const char *np = cuda_knob("ESSBENCH_CUDA_KD_NO_PDL");

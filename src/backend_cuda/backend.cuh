@@ -105,6 +105,12 @@ typedef struct ess_cuda_kd {
     int slots_dirty;           /* a build stopped with slots in use: clear them first */
     void *d_out;
     size_t out_cap;
+    void *d_tasks;             /* the tasks' records (kd_level.cuh's kp_task) */
+    size_t tasks_cap;
+    void *d_built;             /* the tasks' nodes (ess_build_node) */
+    size_t built_cap;
+    uint32_t task_epoch;       /* the last build's mark of a ready record */
+    unsigned task_blocks;      /* the task kernel's grid: what the device holds at once */
     /* kd_binned.cu: one node's slots */
     void *d_node_slots;
     /* hybrid.cu: the grid's flags */
@@ -122,6 +128,7 @@ typedef struct ess_cuda_ctx {
     int tree_mode;             /* TREE_AUTO, TREE_LANE, TREE_WARP or TREE_SPANS */
     int classify_packed;       /* uint8: the four-voxels-per-thread kernel */
     unsigned kd_small;         /* cells: the parallel k-d builder's small nodes (kd_level.cuh's kp_small) */
+    unsigned kd_tasks;         /* cells: the parallel k-d builder's narrow nodes, 0 no tasks (kp_wide) */
     int kd_pdl;                /* the parallel k-d builder's level kernels by programmatic
                                   dependent launch: 1 yes, 0 no (also ESSBENCH_CUDA_KD_NO_PDL=1),
                                   -1 not decided yet (kd_parallel.cu, at the first build) */

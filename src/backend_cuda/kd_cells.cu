@@ -157,7 +157,7 @@ void ess_cuda_free_kd(ess_cuda_ctx *c)
 {
     ess_cuda_kd *K = &c->kd;
     void *dev[] = {K->d_cells, K->d_small, K->d_work, K->d_lvl[0], K->d_lvl[1], K->d_dec,
-                   K->d_child, K->d_slots, K->d_out, K->d_node_slots, K->d_flags};
+                   K->d_child, K->d_slots, K->d_out, K->d_tasks, K->d_built, K->d_node_slots, K->d_flags};
     for (size_t i = 0; i < sizeof dev / sizeof dev[0]; i++)
         if (dev[i]) cudaFree(dev[i]);
     if (K->h_small) cudaFreeHost(K->h_small);

@@ -15,6 +15,9 @@
 /* cells: by default a node of at most this many is reduced in choose;
  * 256 took 3-8 % off the split of 64 (bench/RESULTS.md, ninth session) */
 #define KP_SMALL 256
+/* cells: by default the tasks build below the first level whose splitting
+ * nodes hold at most this many (kp_wide) */
+#define KP_TASKS 4096
 #define KP_SMALL_SLOTS 5             /* slots an axis the small path keeps in registers (bins <= 4) */
 
 /* A level's sizes, in device memory: written by the level before (the
@@ -22,7 +25,8 @@
  * small (which the bounds below rule out; checked, not assumed). */
 struct kp_head {
     uint32_t count, cells, base, fail;   /* nodes, cells, output index of the first node */
-    uint32_t big, pad;                   /* nodes the reduce folds (kp_big); 0: it has nothing to do */
+    uint32_t big;                        /* nodes the reduce folds (kp_big); 0: it has nothing to do */
+    uint32_t wide;                       /* 0: the level goes to the tasks (kp_wide) */
 };
 
 /* A node of the level being built. */
@@ -52,12 +56,33 @@ KD_HD int kp_small(const kp_node &n, int N, uint32_t small) { return N < KP_SMAL
 /* A node whose cells the reduce folds into its slots. */
 KD_HD int kp_big(const kp_node &n, int N, uint32_t small) { return !n.halts && !kp_small(n, N, small); }
 
+/* A node that keeps the level kernels going: one that may split and has
+ * more than `tasks` cells, or any node while the tasks are off (tasks 0,
+ * or more than 4 bins: the tasks decide as the warp does, kp_warp_choose).
+ * A level without any goes to the tasks (kd_parallel.cu). */
+KD_HD int kp_wide(const kp_node &n, int N, uint32_t tasks)
+{
+    return tasks == 0 || N >= KP_SMALL_SLOTS || (!n.halts && n.seg_count > tasks);
+}
+
 /* A small node's slots (kp_small), s[a * KP_SMALL_SLOTS + t]: the unions
  * by slot of the boxes of its cells first, first + step, ... (all of them
  * for 0, 1; a warp's lane takes lane, 32 and the warp unites the lanes'),
- * accumulated with every index fixed at compile time, so in registers. */
-KD_HD void kp_small_slots(const kp_node *n, const uint64_t *keys, const uint32_t *boxes, uint32_t first,
-                          uint32_t step, ess_kd_box *s)
+ * accumulated with every index fixed at compile time, so in registers.
+ * cell(i, key, box) loads cell i (kp_cells: plain loads; the tasks read
+ * through L2, kd_parallel.cu). */
+struct kp_cells {
+    const uint64_t *keys;
+    const uint32_t *boxes;
+    KD_HD void operator()(uint32_t i, uint64_t &key, uint32_t &box) const
+    {
+        key = keys[i];
+        box = boxes[i];
+    }
+};
+
+template <class CELL>
+KD_HD void kp_small_slots_of(const kp_node *n, const CELL &cell, uint32_t first, uint32_t step, ess_kd_box *s)
 {
     ess_kd_box acc[3][KP_SMALL_SLOTS];
 ESS_UNROLL
@@ -65,10 +90,13 @@ ESS_UNROLL
 ESS_UNROLL
         for (int t = 0; t < KP_SMALL_SLOTS; t++) ess_kd_box_clear(&acc[a][t]);
     for (uint32_t i = n->seg_begin + first, e = n->seg_begin + n->seg_count; i < e; i += step) {
+        uint64_t key;
+        uint32_t packed;
+        cell(i, key, packed);
         int32_t c[3];
-        kd_cell_of(keys[i], c);
+        kd_cell_of(key, c);
         ess_kd_box b;
-        kd_cell_box(c, boxes[i], &b);
+        kd_cell_box(c, packed, &b);
 ESS_UNROLL
         for (int a = 0; a < 3; a++) {
             const int sl = ess_kd_slot(&n->plan, a, c[a]);
@@ -81,6 +109,12 @@ ESS_UNROLL
     for (int a = 0; a < 3; a++)
 ESS_UNROLL
         for (int t = 0; t < KP_SMALL_SLOTS; t++) s[a * KP_SMALL_SLOTS + t] = acc[a][t];
+}
+
+KD_HD void kp_small_slots(const kp_node *n, const uint64_t *keys, const uint32_t *boxes, uint32_t first,
+                          uint32_t step, ess_kd_box *s)
+{
+    kp_small_slots_of(n, kp_cells{keys, boxes}, first, step, s);
 }
 
 /* A decision with no split (a leaf). */
@@ -147,6 +181,7 @@ struct kp_level {
     uint32_t out_cap, next_cap;    /* nodes the output and the next level's records hold */
     int N, deep;
     uint32_t small;                /* kp_small's threshold */
+    uint32_t tasks;                /* kp_wide's threshold */
     uint64_t mls3, root_vol;
 };
 
@@ -159,18 +194,20 @@ KD_HD kp_head kp_next_head(const kp_level &L, const uint32_t *child, const uint6
     n.cells = (uint32_t)t + (uint32_t)(t >> 32);
     n.base = L.base + L.count;
     n.fail = 0;
-    n.big = 0;   /* counted by emit (kp_emit_node's big) */
-    n.pad = 0;
+    n.big = 0;   /* counted by emit (kp_emit_node's big and wide) */
+    n.wide = 0;
     return n;
 }
 
 /* Node j's output node and its children's records; 0, or 1 where the
  * arrays are too small for them (nothing written then). *big: how many of
- * the children the next level's reduce folds (kp_big). */
+ * the children the next level's reduce folds (kp_big); *wide: how many are
+ * kp_wide. */
 KD_HD int kp_emit_node(const kp_level &L, const kp_node *nodes, const ess_kd_choice *dec, const uint32_t *child,
-                       const uint64_t *S, ess_node *out, kp_node *next, uint32_t j, uint32_t *big)
+                       const uint64_t *S, ess_node *out, kp_node *next, uint32_t j, uint32_t *big, uint32_t *wide)
 {
     *big = 0;
+    *wide = 0;
     const kp_node &n = nodes[j];
     const ess_kd_choice &d = dec[j];
     ess_node o;
@@ -199,6 +236,7 @@ KD_HD int kp_emit_node(const kp_level &L, const kp_node *nodes, const ess_kd_cho
         m.seg_count = s ? re - rb : le - lb;
         m.pad = 0;
         *big += (uint32_t)kp_big(m, L.N, L.small);
+        *wide += (uint32_t)kp_wide(m, L.N, L.tasks);
         next[child[j] + (uint32_t)s] = m;
     }
     return 0;
@@ -219,6 +257,95 @@ KD_HD void kp_scatter_cell(uint32_t i, const uint64_t *keys, const uint32_t *box
     nkeys[dst] = keys[i];
     nboxes[dst] = boxes[i];
     nnode_of[dst] = child[j] + (side == 1u ? 0u : 1u);
+}
+
+/* ---- the tasks: the levels below the first level of narrow nodes ------------------
+ * (kd_parallel.cu has the kernel.) A task is one node: its warp reduces its
+ * cells itself, decides, moves its cells into its children's halves of its
+ * segment in the other cell buffer, and writes its children as two new
+ * tasks. The tasks' nodes live in a pool: the level's nodes first, in level
+ * order (the forest's roots), each split node's two children at the next
+ * free pair of ids. */
+struct kp_task {
+    int32_t lo[3], hi[3];
+    uint32_t seg_begin, seg_count;
+    int32_t depth;
+    uint32_t ready;            /* the build's epoch once the record may be read */
+};
+
+/* A task's node as the level functions take it (its plan and halting are
+ * emit's, kp_emit_node). */
+KD_HD kp_node kp_task_node(const kp_task &t, const kp_level &L)
+{
+    kp_node n;
+    for (int a = 0; a < 3; a++) {
+        n.lo[a] = t.lo[a];
+        n.hi[a] = t.hi[a];
+    }
+    n.plan = ess_kd_plan_of(n.lo, n.hi, L.N, L.mls3);
+    n.seg_begin = t.seg_begin;
+    n.seg_count = t.seg_count;
+    n.parent = UINT32_MAX;
+    n.depth = t.depth;
+    n.halts = ess_kd_halts(ess_kd_volume(n.lo, n.hi), n.depth, L.deep, L.root_vol);
+    n.pad = 0;
+    return n;
+}
+
+/* The children of node n split by d, whose left holds nl of its cells:
+ * the left child's segment first, the right one's after it. */
+KD_HD void kp_task_children(const kp_node &n, const ess_kd_choice &d, uint32_t nl, kp_task c[2])
+{
+    for (int s = 0; s < 2; s++) {
+        for (int a = 0; a < 3; a++) {
+            c[s].lo[a] = d.child[s].lo[a];
+            c[s].hi[a] = d.child[s].hi[a];
+        }
+        c[s].seg_begin = s ? n.seg_begin + nl : n.seg_begin;
+        c[s].seg_count = s ? n.seg_count - nl : nl;
+        c[s].depth = n.depth + 1;
+        c[s].ready = 0;
+    }
+}
+
+/* The whole tree (host): top[0, base) from the level kernels, numbered
+ * already, then the tasks' forest breadth first from its roots (pool ids
+ * 0..roots-1, the level's nodes base.. in order; pool[k].child the pool id
+ * of k's first child, 0 for a leaf): the numbering of
+ * ess_hierarchy_layout, since a level below the roots holds exactly the
+ * children of the level above, in order. tree has room for base + count
+ * nodes, order for count ids. Returns 0, or 1 where the pool is not a
+ * forest of count nodes reachable from the roots. */
+static inline int kp_tail_layout(ess_node *tree, uint32_t base, const ess_build_node *pool, uint32_t roots,
+                                 uint32_t count, uint32_t *order)
+{
+    if (roots > count) return 1;
+    for (uint32_t k = 0; k < roots; k++) order[k] = k;
+    uint32_t next = roots;
+    for (uint32_t i = 0; i < next; i++) {
+        const ess_build_node &p = pool[order[i]];
+        ess_node &o = tree[base + i];
+        for (int a = 0; a < 3; a++) {
+            o.lo[a] = p.lo[a];
+            o.hi[a] = p.hi[a];
+        }
+        o.first_child = 0;
+        if (!p.child) continue;
+        if (p.child < roots || p.child >= count - 1 || next + 2 > count) return 1;
+        o.first_child = base + next;
+        for (uint32_t s = 0; s < 2; s++) {
+            order[next + s] = p.child + s;
+            tree[base + next + s].parent = base + i;
+        }
+        next += 2;
+    }
+    if (next != count) return 1;
+    /* the roots' parents: the top's nodes that point at them */
+    for (uint32_t i = 0; i < base; i++)
+        if (tree[i].first_child >= base)
+            for (uint32_t s = 0; s < 2; s++) tree[tree[i].first_child + s].parent = i;
+    if (base == 0) tree[0].parent = UINT32_MAX;
+    return 0;
 }
 
 #endif

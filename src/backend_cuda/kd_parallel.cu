@@ -135,6 +135,10 @@ __device__ __forceinline__ void kp_after_previous()
 #endif
 }
 
+/* A level that the tasks build (kp_wide): its level kernels return at
+ * once, and so do those of the levels after it in the batch (no nodes). */
+__device__ __forceinline__ bool kp_to_tasks(const kp_head *h) { return h->count && !h->wide; }
+
 static size_t kp_slot_boxes(uint32_t count, int N)
 {
     const uint32_t G = ESS_KD_MAX_SLOTS / (uint32_t)(N + 1);
@@ -183,8 +187,9 @@ __global__ void __launch_bounds__(KP_THREADS, 3)
 {
     __shared__ kp_stage st;
     kp_after_previous();   /* before reading the header */
-    /* a level of small nodes and leaves only: choose does it all */
-    if (h->big == 0) return;
+    /* a level of small nodes and leaves only: choose does it all; a level
+     * for the tasks: they do */
+    if (h->big == 0 || kp_to_tasks(h)) return;
     const uint32_t cells = h->cells;
     const int lane = threadIdx.x & 31, warp = threadIdx.x >> 5, e0 = 2 * warp;
     const uint64_t wbase = ((uint64_t)blockIdx.x * blockDim.x + threadIdx.x - lane) * KP_K;
@@ -457,6 +462,7 @@ __global__ void __launch_bounds__(KP_THREADS, 2)
                      uint32_t parts)
 {
     kp_after_previous();
+    if (kp_to_tasks(h)) return;
     uint32_t lo, hi, sum = 0;
     kp_chunk(h->count, blockIdx.x, parts, &lo, &hi);
     const uint32_t lane = threadIdx.x & 31;
@@ -509,6 +515,7 @@ __global__ void __launch_bounds__(KP_THREADS)
                     const uint64_t *keys, const uint32_t *node_of, uint64_t *cell_part, uint32_t parts)
 {
     kp_after_previous();
+    if (kp_to_tasks(h)) return;
     const uint32_t count = h->count, cells = h->cells;
     uint32_t lo, hi;
     kp_chunk(count, blockIdx.x, parts, &lo, &hi);
@@ -528,6 +535,7 @@ __global__ void __launch_bounds__(KP_THREADS)
                    const uint64_t *cell_part, uint64_t *S, uint32_t parts)
 {
     kp_after_previous();
+    if (kp_to_tasks(h)) return;
     const uint32_t cells = h->cells;
     uint32_t lo, hi;
     kp_chunk(cells, blockIdx.x, parts, &lo, &hi);
@@ -548,6 +556,7 @@ __global__ void __launch_bounds__(KP_THREADS)
                            uint32_t *nboxes, uint32_t *nnode_of)
 {
     kp_after_previous();
+    if (kp_to_tasks(h)) return;
     const uint32_t i = blockIdx.x * blockDim.x + threadIdx.x;
     L.count = h->count;
     L.cells = h->cells;
@@ -559,12 +568,206 @@ __global__ void __launch_bounds__(KP_THREADS)
         h[1].cells = nh.cells;
         h[1].base = nh.base;
     }
-    uint32_t big = 0;
-    if (i < L.count && kp_emit_node(L, nodes, dec, child, S, out, next, i, &big)) atomicOr(&h[1].fail, 1u);
+    uint32_t big = 0, wide = 0;
+    if (i < L.count && kp_emit_node(L, nodes, dec, child, S, out, next, i, &big, &wide)) atomicOr(&h[1].fail, 1u);
     /* one atomic a block: a thread's each met the others' on one address */
     big = kp_block_sum<uint32_t>(big);
+    wide = kp_block_sum<uint32_t>(wide);
     if (threadIdx.x == 0 && big) atomicAdd(&h[1].big, big);
+    if (threadIdx.x == 0 && wide) atomicAdd(&h[1].wide, wide);
     if (i < L.cells) kp_scatter_cell(i, keys, boxes, node_of, nodes, dec, child, S, nkeys, nboxes, nnode_of);
+}
+
+/* ---- the tasks ------------------------------------------------------------------
+ * Below the first level whose nodes are all narrow (kp_wide: at most
+ * ESSBENCH_CUDA_KD_TASKS cells, KP_TASKS by default, or halting), the
+ * level kernels stop and one persistent kernel builds the rest as tasks
+ * (kd_level.cuh): a warp takes the next ticket, waits until that pool
+ * record is written (or every task is done), and builds its node: the
+ * lanes reduce its cells by slot (kp_small_slots_of, as choose's small
+ * path), the warp decides (kp_warp_choose), and if it splits, moves its
+ * cells into the other cell buffer, the left side forwards from the
+ * segment's start and the right one backwards from its end (the order
+ * within a segment changes no decision: slots are unions), then writes
+ * its children's records and marks them ready. No level waits for the
+ * widest node of the level: a node waits only for its parent. The levels
+ * of N-body 256^3's kd-mls32 tree took about 27 us each in five dependent
+ * launches of a few thousand cells (bench/RESULTS.md, tenth session).
+ *
+ * A ticket is only ever waited on by a warp that holds it, and a record
+ * is written by its parent's warp, which took an earlier ticket and so is
+ * running: no warp waits on one that has not started, whatever the grid.
+ * The records and cells a task reads were written by other SMs in this
+ * kernel, possibly over lines this SM cached two depths before (the two
+ * cell buffers alternate): every such load goes through L2 (__ldcg),
+ * every such store too (__stcg), and a record is published by a fence
+ * before its ready flag, read after a fence behind it. ready holds the
+ * build's epoch, so the pool needs no clearing between builds. */
+
+struct kp_queue {
+    uint32_t head;             /* the next ticket */
+    uint32_t tail;             /* the next free pool id */
+    uint32_t pending;          /* tasks written and not yet done */
+    uint32_t fail;             /* a split found the pool full (ruled out by its size; checked) */
+};
+
+/* A task's cells, read through L2. */
+struct kp_l2_cells {
+    const uint64_t *keys;
+    const uint32_t *boxes;
+    __device__ __forceinline__ void operator()(uint32_t i, uint64_t &key, uint32_t &box) const
+    {
+        key = __ldcg(keys + i);
+        box = __ldcg(boxes + i);
+    }
+};
+
+__device__ __forceinline__ kp_task kp_task_load(const kp_task *p)
+{
+    kp_task t;
+    for (int a = 0; a < 3; a++) {
+        t.lo[a] = __ldcg(&p->lo[a]);
+        t.hi[a] = __ldcg(&p->hi[a]);
+    }
+    t.seg_begin = __ldcg(&p->seg_begin);
+    t.seg_count = __ldcg(&p->seg_count);
+    t.depth = __ldcg(&p->depth);
+    t.ready = 0;
+    return t;
+}
+
+/* Everything but the ready flag, which is set after a fence. */
+__device__ __forceinline__ void kp_task_store(kp_task *p, const kp_task &t)
+{
+    for (int a = 0; a < 3; a++) {
+        __stcg(&p->lo[a], t.lo[a]);
+        __stcg(&p->hi[a], t.hi[a]);
+    }
+    __stcg(&p->seg_begin, t.seg_begin);
+    __stcg(&p->seg_count, t.seg_count);
+    __stcg(&p->depth, t.depth);
+}
+
+/* The forest's roots: the level's nodes as pool records 0..count-1, and
+ * the queue. */
+__global__ void __launch_bounds__(KP_THREADS)
+    kp_task_init_kernel(const kp_node *nodes, uint32_t count, kp_task *pool, kp_queue *q, uint32_t epoch)
+{
+    const uint32_t j = blockIdx.x * blockDim.x + threadIdx.x;
+    if (j == 0) {
+        q->head = 0;
+        q->tail = count;
+        q->pending = count;
+        q->fail = 0;
+    }
+    if (j >= count) return;
+    kp_task t;
+    for (int a = 0; a < 3; a++) {
+        t.lo[a] = nodes[j].lo[a];
+        t.hi[a] = nodes[j].hi[a];
+    }
+    t.seg_begin = nodes[j].seg_begin;
+    t.seg_count = nodes[j].seg_count;
+    t.depth = nodes[j].depth;
+    t.ready = epoch;
+    pool[j] = t;
+}
+
+/* The tasks, a warp each in turn, until none is pending. Cells of a node
+ * at depth depth0 + k are in buffer k & 1 (buffer 0: the level's). built[t]
+ * gets task t's box and its children's pool id (0: a leaf). */
+__global__ void __launch_bounds__(KP_THREADS, 2)
+    kp_task_kernel(kp_level L, kp_task *pool, ess_build_node *built, kp_queue *q, uint32_t cap, uint32_t epoch,
+                   int32_t depth0, uint64_t *keys0, uint32_t *boxes0, uint64_t *keys1, uint32_t *boxes1)
+{
+    __shared__ ess_kd_choice dec[KP_THREADS / 32];
+    const uint32_t lane = threadIdx.x & 31, w = threadIdx.x >> 5, below = (1u << lane) - 1u;
+    for (;;) {
+        uint32_t t = 0;
+        if (lane == 0) t = atomicAdd(&q->head, 1u);
+        t = __shfl_sync(KD_FULL, t, 0);
+        if (t >= cap) return;
+        int state = 0;   /* 1: the record is ready; 2: every task is done */
+        while (!state) {
+            if (lane == 0) {
+                if (*(volatile const uint32_t *)&pool[t].ready == epoch) state = 1;
+                else if (*(volatile const uint32_t *)&q->pending == 0) state = 2;
+                else __nanosleep(64);
+            }
+            state = __shfl_sync(KD_FULL, state, 0);
+        }
+        if (state == 2) return;
+        __threadfence();
+        const kp_node n = kp_task_node(kp_task_load(&pool[t]), L);
+        const bool odd = ((n.depth - depth0) & 1) != 0;
+        const uint64_t *keys = odd ? keys1 : keys0;
+        const uint32_t *boxes = odd ? boxes1 : boxes0;
+        int split = 0;
+        if (!n.halts) {
+            ess_kd_box s[3 * KP_SMALL_SLOTS];
+            kp_small_slots_of(&n, kp_l2_cells{keys, boxes}, lane, 32, s);
+            kp_warp_slots(s);
+            split = kp_warp_choose(n.plan, n.lo, n.hi, s, lane, &dec[w]);
+        }
+        ess_build_node o;
+        for (int a = 0; a < 3; a++) {
+            o.lo[a] = n.lo[a];
+            o.hi[a] = n.hi[a];
+        }
+        o.child = 0;
+        if (split) {
+            __syncwarp();
+            uint64_t *nkeys = odd ? keys0 : keys1;
+            uint32_t *nboxes = odd ? boxes0 : boxes1;
+            const int axis = dec[w].axis;
+            const int32_t plane = dec[w].plane >> ESS_KD_CELL_LOG;
+            const uint32_t b = n.seg_begin, cnt = n.seg_count;
+            uint32_t nl = 0, nr = 0;
+            for (uint32_t i0 = 0; i0 < cnt; i0 += 32) {
+                const uint32_t i = i0 + lane;
+                const bool in = i < cnt;
+                uint64_t key = 0;
+                uint32_t box = 0;
+                if (in) {
+                    key = __ldcg(keys + b + i);
+                    box = __ldcg(boxes + b + i);
+                }
+                const bool left = in && kd_cell_axis(key, axis) < plane;
+                const uint32_t lm = __ballot_sync(KD_FULL, left), rm = __ballot_sync(KD_FULL, in && !left);
+                if (in) {
+                    const uint32_t at = left ? b + nl + __popc(lm & below) : b + cnt - 1u - nr - __popc(rm & below);
+                    __stcg(nkeys + at, key);
+                    __stcg(nboxes + at, box);
+                }
+                nl += __popc(lm);
+                nr += __popc(rm);
+            }
+            /* the moved cells before the children's records */
+            __threadfence();
+            __syncwarp();
+            if (lane == 0) {
+                const uint32_t c = atomicAdd(&q->tail, 2u);
+                if (c + 2u > cap) {
+                    atomicOr(&q->fail, 1u);
+                } else {
+                    kp_task kids[2];
+                    kp_task_children(n, dec[w], nl, kids);
+                    kp_task_store(&pool[c], kids[0]);
+                    kp_task_store(&pool[c + 1], kids[1]);
+                    o.child = c;
+                    /* two in before this one out: pending never passes 0 early */
+                    atomicAdd(&q->pending, 2u);
+                    __threadfence();
+                    atomicExch(&pool[c].ready, epoch);
+                    atomicExch(&pool[c + 1].ready, epoch);
+                }
+            }
+        }
+        if (lane == 0) {
+            built[t] = o;
+            atomicSub(&q->pending, 1u);
+        }
+    }
 }
 
 /* ---- the builder -------------------------------------------------------------------- */
@@ -623,6 +826,7 @@ struct kp_work {
     kp_head *heads;            /* level l (1-based) at heads[l] */
     uint32_t *node_part;       /* [parts] */
     uint64_t *cell_part;       /* [parts] */
+    kp_queue *queue;           /* the tasks' counters */
 };
 
 #define KP_HEADS (ESS_HIERARCHY_MAX_HEIGHT + KP_BATCH + 2)
@@ -642,7 +846,9 @@ static size_t kp_carve_work(void *base, uint64_t n, uint32_t parts, kp_work *w)
     if (w) w->node_part = (uint32_t *)(b + off);
     off += kd_align(sizeof(uint32_t) * parts);
     if (w) w->cell_part = (uint64_t *)(b + off);
-    return off + kd_align(sizeof(uint64_t) * parts);
+    off += kd_align(sizeof(uint64_t) * parts);
+    if (w) w->queue = (kp_queue *)(b + off);
+    return off + kd_align(sizeof(kp_queue));
 }
 
 /* A per-level array of at least need elements of size bytes, doubling. */
@@ -703,6 +909,64 @@ static ess_status kp_level_arrays(ess_cuda_ctx *c, uint32_t cap, int N, int cur,
     return ESS_OK;
 }
 
+/* The tasks below level `level` (count nodes, d_lvl's records, their
+ * cells in keys[cc] / boxes[cc]), enqueued; *cap: the pool's size. A
+ * forest over `cells` cells whose every leaf owns one has at most
+ * 2 cells - 1 nodes. */
+static ess_status kp_run_tasks(ess_cuda_ctx *c, const kp_level &L, const kp_node *nodes, uint32_t count,
+                               uint32_t cells, int level, int cc, kp_queue *q, uint32_t *cap_out, ess_error *err)
+{
+    ess_cuda_kd *K = &c->kd;
+    const uint32_t cap = 2 * cells;
+    *cap_out = cap;
+    char what[160];
+    snprintf(what, sizeof what, "the k-d builder's tasks (at most %u)", cap);
+    const size_t had = K->tasks_cap;
+    ess_status st = kd_reserve(c, &K->d_tasks, &K->tasks_cap, sizeof(kp_task) * (size_t)cap, what, err);
+    if (st) return st;
+    if (K->tasks_cap != had) {
+        /* a fresh pool: no record carries an epoch yet (they start at 1) */
+        ESS_CU(err, cudaMemsetAsync(K->d_tasks, 0, K->tasks_cap, c->stream), "cudaMemsetAsync(cuda kd tasks)");
+    }
+    st = kd_reserve(c, &K->d_built, &K->built_cap, sizeof(ess_build_node) * (size_t)cap, what, err);
+    if (st) return st;
+    if (++K->task_epoch == 0) {
+        /* wrapped: a record of 2^32 builds ago could look ready */
+        ESS_CU(err, cudaMemsetAsync(K->d_tasks, 0, K->tasks_cap, c->stream), "cudaMemsetAsync(cuda kd tasks)");
+        K->task_epoch = 1;
+    }
+    if (!K->task_blocks) {
+        int per_sm = 0, sms = 0;
+        ESS_CU(err, cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, kp_task_kernel, KP_THREADS, 0),
+               "cudaOccupancyMaxActiveBlocksPerMultiprocessor(cuda kd tasks)");
+        ESS_CU(err, cudaDeviceGetAttribute(&sms, cudaDevAttrMultiProcessorCount, c->device),
+               "cudaDeviceGetAttribute(multiprocessors of device %d)", c->device);
+        K->task_blocks = (unsigned)((per_sm > 0 ? per_sm : 1) * (sms > 0 ? sms : 1));
+    }
+    kp_task *pool = (kp_task *)K->d_tasks;
+    kp_task_init_kernel<<<kd_blocks(count, KP_THREADS), KP_THREADS, 0, c->stream>>>(nodes, count, pool, q,
+                                                                                   K->task_epoch);
+    ESS_CU_LAUNCH(err, "cuda kd task init kernel");
+    kp_task_kernel<<<K->task_blocks, KP_THREADS, 0, c->stream>>>(L, pool, (ess_build_node *)K->d_built, q, cap,
+                                                                K->task_epoch, level, K->keys[cc], K->boxes[cc],
+                                                                K->keys[cc ^ 1], K->boxes[cc ^ 1]);
+    ESS_CU_LAUNCH(err, "cuda kd task kernel");
+    return ESS_OK;
+}
+
+/* The tasks' nodes, once the stream is past them: the pool's count. */
+static ess_status kp_tasks_made(ess_cuda_ctx *c, kp_queue *q, uint32_t count, uint32_t cap, int level,
+                                uint32_t *made, ess_error *err)
+{
+    kp_queue hq;
+    ESS_CU(err, ess_cuda_copy(c, &hq, q, sizeof hq, cudaMemcpyDeviceToHost), "cuda kd tasks below level %d", level);
+    if (hq.fail || hq.pending || hq.tail > cap || hq.tail < count)
+        return ess_fail(err, ESS_E_INTERNAL, "cuda kd parallel: the tasks below level %d ended with %u nodes of %u%s",
+                        level, hq.tail, cap, hq.fail ? " (pool full)" : "");
+    *made = hq.tail;
+    return ESS_OK;
+}
+
 ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_hierarchy *tree, ess_phases *ph,
                                 ess_error *err)
 {
@@ -713,6 +977,7 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     memset(&L, 0, sizeof L);
     L.N = N;
     L.small = c->kd_small;
+    L.tasks = c->kd_tasks;
     L.deep = p->halt == ESS_HALT_DEEP;
     L.mls3 = (uint64_t)p->mls * p->mls * p->mls;
 
@@ -763,7 +1028,8 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     root.parent = UINT32_MAX;
     root.depth = 1;
     root.halts = ess_kd_halts(L.root_vol, 1, L.deep, L.root_vol);
-    const kp_head root_head = {1u, (uint32_t)n, 0u, 0u, (uint32_t)kp_big(root, N, L.small), 0u};
+    const kp_head root_head = {1u, (uint32_t)n, 0u, 0u, (uint32_t)kp_big(root, N, L.small),
+                               (uint32_t)kp_wide(root, N, L.tasks)};
     ESS_CU(err, ess_cuda_copy(c, K->d_lvl[0], &root, sizeof root, cudaMemcpyHostToDevice), "cudaMemcpyAsync(cuda kd root)");
     ESS_CU(err, cudaMemsetAsync(W.heads, 0, sizeof(kp_head) * KP_HEADS, c->stream), "cudaMemsetAsync(cuda kd headers)");
     ESS_CU(err, ess_cuda_copy(c, &W.heads[1], &root_head, sizeof root_head, cudaMemcpyHostToDevice),
@@ -792,7 +1058,9 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
      * children are small), and their reduces would return at once: the
      * batches after that launch none */
     bool big = true;
-    while (count) {
+    /* until a level goes to the tasks (kp_wide) */
+    bool wide = root_head.wide != 0;
+    while (count && wide) {
         if (level > ESS_HIERARCHY_MAX_HEIGHT)
             return ess_fail(err, ESS_E_INTERNAL, "cuda kd parallel: still %u nodes at level %d", count, level);
         /* level level + k holds at most min(cells, count 2^k) nodes: every
@@ -809,6 +1077,7 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
         ess_kd_choice *dec = (ess_kd_choice *)K->d_dec;
         uint32_t *child = (uint32_t *)K->d_child;
         ess_kd_box *slots = (ess_kd_box *)K->d_slots;
+        const int nb0 = nb, cc0 = cc, cn0 = cn;
         for (int k = 0; k < nlev; k++) {
             kp_head *h = &W.heads[level + k];
             const kp_node *nodes = (const kp_node *)K->d_lvl[nb];
@@ -840,6 +1109,17 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
         ESS_CU(err, ess_cuda_copy(c, hh, &W.heads[level], sizeof hh, cudaMemcpyDeviceToHost),
                "cuda kd parallel levels %d..%d (%u nodes, %u cells at the first)", level, level + nlev - 1, count,
                cells);
+        /* a level inside the batch that went to the tasks: the batch ended
+         * there (its kernels and the later ones returned at once) */
+        int stop = nlev;
+        for (int k = 1; k < nlev && stop == nlev; k++)
+            if (hh[k].count && !hh[k].wide) stop = k;
+        if (stop < nlev) {
+            nlev = stop;
+            nb = nb0 ^ (stop & 1);
+            cc = cc0 ^ (stop & 1);
+            cn = cn0 ^ (stop & 1);
+        }
         for (int k = 0; k < nlev; k++) {
             const kp_head &a = hh[k], &b = hh[k + 1];
             if (b.fail || b.count > 2 * a.count || b.count > bound[k + 1] || b.cells > a.cells ||
@@ -852,6 +1132,7 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
         count = hh[nlev].count;
         cells = hh[nlev].cells;
         big = hh[nlev].big != 0;
+        wide = hh[nlev].wide != 0;
         base = hh[nlev].base;
         level += nlev;
         /* a tree whose levels have begun to shrink ends soon: half a batch
@@ -859,8 +1140,19 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
          * 256^3 ran 32 levels of kernels for its 26) */
         nlev = count < hh[0].count ? KP_BATCH / 2 : KP_BATCH;
     }
+    /* the rest as tasks: count nodes of level `level`, their cells in
+     * keys[cc] / boxes[cc] */
+    uint32_t tasks = 0, pool_cap = 0;
+    if (count) {
+        st = kp_run_tasks(c, L, (const kp_node *)K->d_lvl[nb], count, cells, level, cc, W.queue, &pool_cap, err);
+        if (st) return st;
+    }
     ESS_CU(err, cudaEventRecord(K->ev[1], c->stream), "cudaEventRecord(cuda kd split)");
     ESS_CU(err, cudaEventSynchronize(K->ev[1]), "cuda kd parallel split");
+    if (count) {
+        st = kp_tasks_made(c, W.queue, count, pool_cap, level, &tasks, err);
+        if (st) return st;
+    }
     K->slots_dirty = 0;
     /* the partition overwrote the sorted cells */
     K->n = 0;
@@ -869,15 +1161,40 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     ess_phases_add(ph, "split", (double)f);
 
     double t0 = ess_cuda_now_ms();
-    ess_node *host = (ess_node *)malloc(sizeof(ess_node) * (size_t)base);
-    if (!host) return ess_fail(err, ESS_E_NOMEM, "cuda kd: out of host memory for %u nodes", base);
+    const uint32_t total = base + tasks;
+    ess_node *host = (ess_node *)malloc(sizeof(ess_node) * (size_t)(total ? total : 1));
+    ess_build_node *built = tasks ? (ess_build_node *)malloc(sizeof(ess_build_node) * (size_t)tasks) : NULL;
+    uint32_t *order = tasks ? (uint32_t *)malloc(sizeof(uint32_t) * (size_t)tasks) : NULL;
+    if (!host || (tasks && (!built || !order))) {
+        free(host);
+        free(built);
+        free(order);
+        return ess_fail(err, ESS_E_NOMEM, "cuda kd: out of host memory for %u nodes", total);
+    }
     cudaError_t e = ess_cuda_copy(c, host, K->d_out, sizeof(ess_node) * (size_t)base, cudaMemcpyDeviceToHost);
+    if (e == cudaSuccess && tasks)
+        e = ess_cuda_copy(c, built, K->d_built, sizeof(ess_build_node) * (size_t)tasks, cudaMemcpyDeviceToHost);
     if (e != cudaSuccess) {
         free(host);
-        return ess_cuda_fail(err, e, "cudaMemcpyAsync(%u k-d nodes to the host)", base);
+        free(built);
+        free(order);
+        return ess_cuda_fail(err, e, "cudaMemcpyAsync(%u k-d nodes to the host)", total);
     }
     ess_phases_add(ph, "download", ess_cuda_now_ms() - t0);
+    if (tasks) {
+        /* the tasks' nodes numbered after the levels' (kd_level.cuh) */
+        t0 = ess_cuda_now_ms();
+        const int bad = kp_tail_layout(host, base, built, count, tasks, order);
+        free(built);
+        free(order);
+        if (bad) {
+            free(host);
+            return ess_fail(err, ESS_E_INTERNAL, "cuda kd parallel: the tasks' %u nodes below level %d are no forest",
+                            tasks, level);
+        }
+        ess_phases_add(ph, "layout", ess_cuda_now_ms() - t0);
+    }
     tree->nodes = host;
-    tree->count = base;
+    tree->count = total;
     return ESS_OK;
 }

@@ -1192,7 +1192,7 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
             return ess_fail(err, ESS_E_INTERNAL, "cuda kd parallel: the tasks' %u nodes below level %d are no forest",
                             tasks, level);
         }
-        ess_phases_add(ph, "layout", ess_cuda_now_ms() - t0);
+        ess_phases_add(ph, "numbering", ess_cuda_now_ms() - t0);
     }
     tree->nodes = host;
     tree->count = total;

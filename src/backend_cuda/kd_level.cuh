@@ -81,6 +81,27 @@ struct kp_cells {
     }
 };
 
+/* One cell into a small node's slot boxes acc[a][t]. */
+KD_HD void kp_fold_cell(const kp_node *n, uint64_t key, uint32_t packed, ess_kd_box (&acc)[3][KP_SMALL_SLOTS])
+{
+    int32_t c[3];
+    kd_cell_of(key, c);
+    ess_kd_box b;
+    kd_cell_box(c, packed, &b);
+ESS_UNROLL
+    for (int a = 0; a < 3; a++) {
+        const int sl = ess_kd_slot(&n->plan, a, c[a]);
+ESS_UNROLL
+        for (int t = 0; t < KP_SMALL_SLOTS; t++)
+            if (t == sl) ess_kd_box_union(&acc[a][t], &b);
+    }
+}
+
+/* KP_AHEAD cells are loaded before any of them is folded, so that a lane
+ * has that many loads in flight: one at a time, a task's warp waited a
+ * memory latency per cell (bench/RESULTS.md, eleventh session). */
+#define KP_AHEAD 4
+
 template <class CELL>
 KD_HD void kp_small_slots_of(const kp_node *n, const CELL &cell, uint32_t first, uint32_t step, ess_kd_box *s)
 {
@@ -89,21 +110,21 @@ ESS_UNROLL
     for (int a = 0; a < 3; a++)
 ESS_UNROLL
         for (int t = 0; t < KP_SMALL_SLOTS; t++) ess_kd_box_clear(&acc[a][t]);
-    for (uint32_t i = n->seg_begin + first, e = n->seg_begin + n->seg_count; i < e; i += step) {
+    const uint32_t e = n->seg_begin + n->seg_count;
+    uint32_t i = n->seg_begin + first;
+    for (; i + (KP_AHEAD - 1) * step < e; i += KP_AHEAD * step) {
+        uint64_t key[KP_AHEAD];
+        uint32_t packed[KP_AHEAD];
+ESS_UNROLL
+        for (int u = 0; u < KP_AHEAD; u++) cell(i + (uint32_t)u * step, key[u], packed[u]);
+ESS_UNROLL
+        for (int u = 0; u < KP_AHEAD; u++) kp_fold_cell(n, key[u], packed[u], acc);
+    }
+    for (; i < e; i += step) {
         uint64_t key;
         uint32_t packed;
         cell(i, key, packed);
-        int32_t c[3];
-        kd_cell_of(key, c);
-        ess_kd_box b;
-        kd_cell_box(c, packed, &b);
-ESS_UNROLL
-        for (int a = 0; a < 3; a++) {
-            const int sl = ess_kd_slot(&n->plan, a, c[a]);
-ESS_UNROLL
-            for (int t = 0; t < KP_SMALL_SLOTS; t++)
-                if (t == sl) ess_kd_box_union(&acc[a][t], &b);
-        }
+        kp_fold_cell(n, key, packed, acc);
     }
 ESS_UNROLL
     for (int a = 0; a < 3; a++)

@@ -723,24 +723,30 @@ __global__ void __launch_bounds__(KP_THREADS, 2)
             const int32_t plane = dec[w].plane >> ESS_KD_CELL_LOG;
             const uint32_t b = n.seg_begin, cnt = n.seg_count;
             uint32_t nl = 0, nr = 0;
-            for (uint32_t i0 = 0; i0 < cnt; i0 += 32) {
-                const uint32_t i = i0 + lane;
-                const bool in = i < cnt;
-                uint64_t key = 0;
-                uint32_t box = 0;
-                if (in) {
-                    key = __ldcg(keys + b + i);
-                    box = __ldcg(boxes + b + i);
+            for (uint32_t i0 = 0; i0 < cnt; i0 += 32 * KP_AHEAD) {
+                /* KP_AHEAD rounds of 32 cells loaded first (kp_small_slots_of) */
+                uint64_t key[KP_AHEAD];
+                uint32_t box[KP_AHEAD];
+#pragma unroll
+                for (int u = 0; u < KP_AHEAD; u++) {
+                    const uint32_t i = i0 + 32u * u + lane;
+                    key[u] = i < cnt ? __ldcg(keys + b + i) : 0;
+                    box[u] = i < cnt ? __ldcg(boxes + b + i) : 0;
                 }
-                const bool left = in && kd_cell_axis(key, axis) < plane;
-                const uint32_t lm = __ballot_sync(KD_FULL, left), rm = __ballot_sync(KD_FULL, in && !left);
-                if (in) {
-                    const uint32_t at = left ? b + nl + __popc(lm & below) : b + cnt - 1u - nr - __popc(rm & below);
-                    __stcg(nkeys + at, key);
-                    __stcg(nboxes + at, box);
+#pragma unroll
+                for (int u = 0; u < KP_AHEAD; u++) {
+                    const uint32_t i = i0 + 32u * u + lane;
+                    const bool in = i < cnt;
+                    const bool left = in && kd_cell_axis(key[u], axis) < plane;
+                    const uint32_t lm = __ballot_sync(KD_FULL, left), rm = __ballot_sync(KD_FULL, in && !left);
+                    if (in) {
+                        const uint32_t at = left ? b + nl + __popc(lm & below) : b + cnt - 1u - nr - __popc(rm & below);
+                        __stcg(nkeys + at, key[u]);
+                        __stcg(nboxes + at, box[u]);
+                    }
+                    nl += __popc(lm);
+                    nr += __popc(rm);
                 }
-                nl += __popc(lm);
-                nr += __popc(rm);
             }
             /* the moved cells before the children's records */
             __threadfence();

@@ -124,7 +124,8 @@ static void test_bad_knob(void **state)
                                          {"ESSBENCH_CUDA_SMEM_TF", "yes"},     {"ESSBENCH_CUDA_PACKED", "00"},
                                          {"ESSBENCH_CUDA_KD_NO_PDL", "true"}, {"ESSBENCH_CUDA_LINEAR", "off"},
                                          {"ESSBENCH_CUDA_KD_SMALL", "12x"},   {"ESSBENCH_CUDA_KD_SMALL", "-1"},
-                                         {"ESSBENCH_CUDA_KD_SMALL", "1048577"}, {"ESSBENCH_CUDA_KD_TASKS", "all"}};
+                                         {"ESSBENCH_CUDA_KD_SMALL", "1048577"}, {"ESSBENCH_CUDA_KD_TASKS", "all"},
+                                         {"ESSBENCH_CUDA_KD_HOST_NUMBERING", "yes"}};
     ess_backend_config cfg = {0, 0, ESS_FILTER_HW, 1};
     for (size_t k = 0; k < sizeof bad / sizeof bad[0]; k++) {
         setenv(bad[k][0], bad[k][1], 1);

@@ -485,14 +485,16 @@ static void test_builders_agree(void **state)
  * (ESSBENCH_CUDA_KD_SMALL: 0, every node's slots by the reduce; 64, the
  * old default; 1024, more nodes chosen from their cells by a warp) and
  * other task thresholds (ESSBENCH_CUDA_KD_TASKS: 0, no tasks; 64, the
- * levels down to nodes of 64 cells; 2^20, all of it as tasks). */
+ * levels down to nodes of 64 cells; 2^20, all of it as tasks) and the
+ * tasks numbered on the host (ESSBENCH_CUDA_KD_HOST_NUMBERING=1). */
 static void test_large(void **state)
 {
     (void)state;
     const ess_backend_v1 *gpu = cuda_or_skip();
     static const char *knobs[][2] = {{"ESSBENCH_CUDA_KD_SMALL", "0"},    {"ESSBENCH_CUDA_KD_SMALL", "64"},
                                      {"ESSBENCH_CUDA_KD_SMALL", "1024"}, {"ESSBENCH_CUDA_KD_TASKS", "0"},
-                                     {"ESSBENCH_CUDA_KD_TASKS", "64"},   {"ESSBENCH_CUDA_KD_TASKS", "1048576"}};
+                                     {"ESSBENCH_CUDA_KD_TASKS", "64"},   {"ESSBENCH_CUDA_KD_TASKS", "1048576"},
+                                     {"ESSBENCH_CUDA_KD_HOST_NUMBERING", "1"}};
     static const vol_case big[] = {
         {{203, 150, 121}, ESS_VOXEL_U8, PATTERN_BLOBS, 0, 0, 0.6},
         {{160, 130, 97}, ESS_VOXEL_U8, PATTERN_NOISE, 0, 0, 0.995},
@@ -597,7 +599,8 @@ static void test_paths_and_rebuilds(void **state)
                                     {"ESSBENCH_CUDA_KD_SMALL", "0"},
                                     {"ESSBENCH_CUDA_KD_SMALL", "4096"},
                                     {"ESSBENCH_CUDA_KD_TASKS", "0"},
-                                    {"ESSBENCH_CUDA_KD_TASKS", "1"}};
+                                    {"ESSBENCH_CUDA_KD_TASKS", "1"},
+                                    {"ESSBENCH_CUDA_KD_HOST_NUMBERING", "1"}};
     for (size_t e = 0; e < sizeof envs / sizeof envs[0]; e++) {
         if (envs[e][0]) setenv(envs[e][0], envs[e][1], 1);
         void *ctx = open_ctx(gpu, &f.vol, &f.tf, ESS_FILTER_SW);

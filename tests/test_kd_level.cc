@@ -98,6 +98,7 @@ static int ref_build(std::vector<ref_node> &out, const cells &C, const std::vect
 struct level_stats {
     uint64_t small_nodes = 0, slot_nodes = 0;   /* nodes chosen by each path */
     uint64_t task_nodes = 0;                    /* nodes the tasks made */
+    uint64_t keyed_forests = 0;                 /* forests numbered by sorted keys */
 };
 
 /* A small node's slots from 32 lanes' shares of its cells (lane l: cells
@@ -142,6 +143,7 @@ static void tasks_build(const kp_level &L, const std::vector<kp_node> &nodes, co
         pool[j].seg_begin = nodes[j].seg_begin;
         pool[j].seg_count = nodes[j].seg_count;
         pool[j].depth = nodes[j].depth;
+        pool[j].path = j;
     }
     cells buf[2] = {C, C};
     std::vector<uint32_t> ready;
@@ -182,7 +184,7 @@ static void tasks_build(const kp_level &L, const std::vector<kp_node> &nodes, co
         }
         assert_true(nl > 0 && nr > 0);
         kp_task kids[2];
-        kp_task_children(m, d, nl, kids);
+        kp_task_children(m, pool[t].path, d, nl, kids);
         assert_true(used + 2 <= pool.size());
         pool[used] = kids[0];
         pool[used + 1] = kids[1];
@@ -194,6 +196,19 @@ static void tasks_build(const kp_level &L, const std::vector<kp_node> &nodes, co
     out.resize((size_t)L.base + used);
     std::vector<uint32_t> order(used);
     assert_int_equal(kp_tail_layout(out.data(), L.base, built.data(), roots, used, order.data()), 0);
+    /* the GPU's numbering: the pool sorted by kp_task_key, where the paths
+     * fit, is the same breadth-first order */
+    int32_t deepest = 0;
+    for (uint32_t t = 0; t < used; t++) deepest = std::max(deepest, pool[t].depth - depth0);
+    if (deepest + kp_root_bits(roots) > KP_PATH_BITS) return;
+    std::vector<std::pair<uint64_t, uint32_t>> keyed(used);
+    for (uint32_t t = 0; t < used; t++) keyed[t] = {kp_task_key(pool[t].depth - depth0, pool[t].path), t};
+    std::sort(keyed.begin(), keyed.end());
+    for (uint32_t k = 0; k < used; k++) {
+        assert_int_equal(keyed[k].second, order[k]);
+        if (k) assert_true(keyed[k - 1].first < keyed[k].first);
+    }
+    st->keyed_forests++;
 }
 
 static std::vector<ess_node> level_build(cells C, const params &P, level_stats *st)
@@ -431,6 +446,11 @@ static void test_level_loop_matches_recursion(void **state)
     assert_true(st.small_nodes > 100);
     assert_true(st.slot_nodes > 100);
     assert_true(st.task_nodes > 1000);
+    assert_true(st.keyed_forests > 20);
+    for (uint32_t r = 1; r < 5000; r++) {
+        const int b = kp_root_bits(r);
+        assert_true((uint64_t)(r - 1) < (1ull << b) && (b == 0 || (uint64_t)(r - 1) >= (1ull << (b - 1))));
+    }
     printf("# %d cases, %llu nodes chosen from registers, %llu from slots, %llu by tasks\n", cases,
            (unsigned long long)st.small_nodes, (unsigned long long)st.slot_nodes, (unsigned long long)st.task_nodes);
 }

@@ -103,7 +103,8 @@ static ess_status cuda_check_knobs(ess_error *err)
 {
     static const char *const words[][2] = {{"ESSBENCH_CUDA_BLOCK", "128 256"},   {"ESSBENCH_CUDA_SMEM_TF", "0 1"},
                                            {"ESSBENCH_CUDA_TREE", "lane warp spans"}, {"ESSBENCH_CUDA_PACKED", "0 1"},
-                                           {"ESSBENCH_CUDA_KD_NO_PDL", "0 1"},  {"ESSBENCH_CUDA_LINEAR", "0 1"}};
+                                           {"ESSBENCH_CUDA_KD_NO_PDL", "0 1"},  {"ESSBENCH_CUDA_LINEAR", "0 1"},
+                                           {"ESSBENCH_CUDA_KD_HOST_NUMBERING", "0 1"}};
     for (size_t k = 0; k < sizeof words / sizeof words[0]; k++) {
         const char *v = cuda_knob(words[k][0]);
         if (v && !cuda_knob_is(v, words[k][1]))
@@ -163,6 +164,10 @@ static ess_status cuda_create(const ess_backend_config *cfg, void **ctx, ess_dev
      * ESSBENCH_CUDA_KD_TASKS cells (0: no tasks), KP_TASKS unless set */
     const char *kt = cuda_knob("ESSBENCH_CUDA_KD_TASKS");
     c->kd_tasks = kt ? (unsigned)strtoul(kt, NULL, 10) : KP_TASKS;
+    /* the tasks' nodes numbered on the host, as where their sort keys
+     * overflow (kd_parallel.cu), for tests and A/B */
+    const char *hn = cuda_knob("ESSBENCH_CUDA_KD_HOST_NUMBERING");
+    c->kd_host_numbering = hn && strcmp(hn, "1") == 0;
     /* The k-d builder's level launches (kd_parallel.cu): 1 turns PDL off,
      * otherwise the first build decides from the loaded code. */
     const char *np = cuda_knob("ESSBENCH_CUDA_KD_NO_PDL");

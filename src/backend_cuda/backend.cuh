@@ -129,6 +129,7 @@ typedef struct ess_cuda_ctx {
     int classify_packed;       /* uint8: the four-voxels-per-thread kernel */
     unsigned kd_small;         /* cells: the parallel k-d builder's small nodes (kd_level.cuh's kp_small) */
     unsigned kd_tasks;         /* cells: the parallel k-d builder's narrow nodes, 0 no tasks (kp_wide) */
+    int kd_host_numbering;     /* 1: the tasks' nodes numbered on the host */
     int kd_pdl;                /* the parallel k-d builder's level kernels by programmatic
                                   dependent launch: 1 yes, 0 no (also ESSBENCH_CUDA_KD_NO_PDL=1),
                                   -1 not decided yet (kd_parallel.cu, at the first build) */

@@ -292,7 +292,28 @@ struct kp_task {
     uint32_t seg_begin, seg_count;
     int32_t depth;
     uint32_t ready;            /* the build's epoch once the record may be read */
+    uint64_t path;             /* kp_task_key's path */
 };
+
+/* A task's place in the tree's numbering, as a sort key. Below the roots,
+ * a level of the forest holds the children of the level above in order,
+ * so the breadth-first order of one level is the order of its nodes'
+ * paths, read as numbers: root r's path is r, child s of a node with path
+ * q has 2q + s (the same number of bits on one level, r's first). The key
+ * puts the level (depth below the roots, dr) above the path: sorted keys
+ * are the breadth-first order of the whole forest. The path fits while
+ * dr plus the roots' bits (kp_root_bits) is at most KP_PATH_BITS; deeper
+ * forests are numbered on the host (kp_tail_layout). */
+#define KP_PATH_BITS 56
+KD_HD uint64_t kp_task_key(int32_t dr, uint64_t path) { return (uint64_t)dr << KP_PATH_BITS | path; }
+
+/* The bits of root indices 0..roots-1. */
+KD_HD int kp_root_bits(uint32_t roots)
+{
+    int b = 0;
+    while (b < 32 && (roots - 1u) >> b) b++;
+    return b;
+}
 
 /* A task's node as the level functions take it (its plan and halting are
  * emit's, kp_emit_node). */
@@ -313,9 +334,10 @@ KD_HD kp_node kp_task_node(const kp_task &t, const kp_level &L)
     return n;
 }
 
-/* The children of node n split by d, whose left holds nl of its cells:
- * the left child's segment first, the right one's after it. */
-KD_HD void kp_task_children(const kp_node &n, const ess_kd_choice &d, uint32_t nl, kp_task c[2])
+/* The children of node n (path: its task's) split by d, whose left holds
+ * nl of its cells: the left child's segment first, the right one's after
+ * it. */
+KD_HD void kp_task_children(const kp_node &n, uint64_t path, const ess_kd_choice &d, uint32_t nl, kp_task c[2])
 {
     for (int s = 0; s < 2; s++) {
         for (int a = 0; a < 3; a++) {
@@ -326,6 +348,7 @@ KD_HD void kp_task_children(const kp_node &n, const ess_kd_choice &d, uint32_t n
         c[s].seg_count = s ? n.seg_count - nl : nl;
         c[s].depth = n.depth + 1;
         c[s].ready = 0;
+        c[s].path = path << 1 | (uint64_t)s;
     }
 }
 

@@ -94,6 +94,7 @@
 #include <string.h>
 
 #include <cub/block/block_reduce.cuh>
+#include <cub/device/device_radix_sort.cuh>
 #include <cub/block/block_scan.cuh>
 
 #include "kd.cuh"
@@ -604,11 +605,17 @@ __global__ void __launch_bounds__(KP_THREADS)
  * before its ready flag, read after a fence behind it. ready holds the
  * build's epoch, so the pool needs no clearing between builds. */
 
+/* The tasks' counters, each on a line of its own: every waiting warp reads
+ * `finished`, and that must not slow the atomics on the others. */
 struct kp_queue {
     uint32_t head;             /* the next ticket */
-    uint32_t tail;             /* the next free pool id */
-    uint32_t pending;          /* tasks written and not yet done */
+    uint32_t pad0[31];
+    unsigned long long ctr;    /* pool ids given out (high half), tasks done (low half) */
+    uint32_t pad1[30];
+    uint32_t finished;         /* the epoch, once every task is done */
     uint32_t fail;             /* a split found the pool full (ruled out by its size; checked) */
+    uint32_t overflow;         /* a path outgrew its key (kp_task_key): number on the host */
+    uint32_t pad2[29];
 };
 
 /* A task's cells, read through L2. */
@@ -632,6 +639,7 @@ __device__ __forceinline__ kp_task kp_task_load(const kp_task *p)
     t.seg_begin = __ldcg(&p->seg_begin);
     t.seg_count = __ldcg(&p->seg_count);
     t.depth = __ldcg(&p->depth);
+    t.path = __ldcg((const unsigned long long *)&p->path);
     t.ready = 0;
     return t;
 }
@@ -646,19 +654,27 @@ __device__ __forceinline__ void kp_task_store(kp_task *p, const kp_task &t)
     __stcg(&p->seg_begin, t.seg_begin);
     __stcg(&p->seg_count, t.seg_count);
     __stcg(&p->depth, t.depth);
+    __stcg((unsigned long long *)&p->path, (unsigned long long)t.path);
 }
 
 /* The forest's roots: the level's nodes as pool records 0..count-1, and
- * the queue. */
+ * the queue; every sort key of the pool beyond them the largest, so that
+ * the unused ids sort last. */
 __global__ void __launch_bounds__(KP_THREADS)
-    kp_task_init_kernel(const kp_node *nodes, uint32_t count, kp_task *pool, kp_queue *q, uint32_t epoch)
+    kp_task_init_kernel(const kp_node *nodes, uint32_t count, uint32_t cap, kp_task *pool, kp_queue *q,
+                        uint64_t *skeys, uint32_t *svals, uint32_t epoch)
 {
     const uint32_t j = blockIdx.x * blockDim.x + threadIdx.x;
     if (j == 0) {
         q->head = 0;
-        q->tail = count;
-        q->pending = count;
+        q->ctr = (unsigned long long)count << 32;
+        q->finished = 0;
         q->fail = 0;
+        q->overflow = 0;
+    }
+    if (j < cap) {
+        skeys[j] = ~0ull;
+        svals[j] = j;
     }
     if (j >= count) return;
     kp_task t;
@@ -669,37 +685,47 @@ __global__ void __launch_bounds__(KP_THREADS)
     t.seg_begin = nodes[j].seg_begin;
     t.seg_count = nodes[j].seg_count;
     t.depth = nodes[j].depth;
+    t.path = j;
     t.ready = epoch;
     pool[j] = t;
 }
 
-/* The tasks, a warp each in turn, until none is pending. Cells of a node
- * at depth depth0 + k are in buffer k & 1 (buffer 0: the level's). built[t]
- * gets task t's box and its children's pool id (0: a leaf). */
-__global__ void __launch_bounds__(KP_THREADS, 2)
-    kp_task_kernel(kp_level L, kp_task *pool, ess_build_node *built, kp_queue *q, uint32_t cap, uint32_t epoch,
-                   int32_t depth0, uint64_t *keys0, uint32_t *boxes0, uint64_t *keys1, uint32_t *boxes1)
+/* The tasks, a warp each in turn, until every one is done. Cells of a node
+ * at depth depth0 + k are in buffer k & 1 (buffer 0: the level's). Task t
+ * leaves built[t] (its box, its children's pool id, 0 for a leaf) and its
+ * sort key skeys[t] (kp_task_key); path_room: the levels below the roots
+ * whose paths fit their key. */
+__global__ void __launch_bounds__(KP_THREADS, 1)
+    kp_task_kernel(kp_level L, kp_task *pool, ess_build_node *built, uint64_t *skeys, kp_queue *q, uint32_t cap,
+                   uint32_t epoch, int32_t depth0, int32_t path_room, uint64_t *keys0, uint32_t *boxes0,
+                   uint64_t *keys1, uint32_t *boxes1)
 {
     __shared__ ess_kd_choice dec[KP_THREADS / 32];
     const uint32_t lane = threadIdx.x & 31, w = threadIdx.x >> 5, below = (1u << lane) - 1u;
-    for (;;) {
-        uint32_t t = 0;
-        if (lane == 0) t = atomicAdd(&q->head, 1u);
-        t = __shfl_sync(KD_FULL, t, 0);
-        if (t >= cap) return;
+    uint32_t t = 0;
+    if (lane == 0) t = atomicAdd(&q->head, 1u);
+    t = __shfl_sync(KD_FULL, t, 0);
+    while (t < cap) {
+        /* wait for the record, or for the end (checked less often: one
+         * line that every waiting warp reads) */
         int state = 0;   /* 1: the record is ready; 2: every task is done */
-        while (!state) {
+        for (uint32_t polls = 0; !state; polls++) {
             if (lane == 0) {
                 if (*(volatile const uint32_t *)&pool[t].ready == epoch) state = 1;
-                else if (*(volatile const uint32_t *)&q->pending == 0) state = 2;
-                else __nanosleep(64);
+                else if ((polls & 3u) == 3u && *(volatile const uint32_t *)&q->finished == epoch) state = 2;
+                else __nanosleep(32);
             }
             state = __shfl_sync(KD_FULL, state, 0);
         }
         if (state == 2) return;
+        /* the next ticket, its atomic's latency behind this task's work */
+        uint32_t next = 0;
+        if (lane == 0) next = atomicAdd(&q->head, 1u);
         __threadfence();
-        const kp_node n = kp_task_node(kp_task_load(&pool[t]), L);
-        const bool odd = ((n.depth - depth0) & 1) != 0;
+        const kp_task task = kp_task_load(&pool[t]);
+        const kp_node n = kp_task_node(task, L);
+        const int32_t dr = n.depth - depth0;
+        const bool odd = (dr & 1) != 0;
         const uint64_t *keys = odd ? keys1 : keys0;
         const uint32_t *boxes = odd ? boxes1 : boxes0;
         int split = 0;
@@ -709,14 +735,13 @@ __global__ void __launch_bounds__(KP_THREADS, 2)
             kp_warp_slots(s);
             split = kp_warp_choose(n.plan, n.lo, n.hi, s, lane, &dec[w]);
         }
-        ess_build_node o;
-        for (int a = 0; a < 3; a++) {
-            o.lo[a] = n.lo[a];
-            o.hi[a] = n.hi[a];
-        }
-        o.child = 0;
+        unsigned long long done = 1;   /* this task, and on a full pool the pair it could not have */
+        uint32_t child = 0;
         if (split) {
             __syncwarp();
+            uint32_t c = 0;
+            if (lane == 0) c = (uint32_t)(atomicAdd(&q->ctr, 2ull << 32) >> 32);
+            c = __shfl_sync(KD_FULL, c, 0);
             uint64_t *nkeys = odd ? keys0 : keys1;
             uint32_t *nboxes = odd ? boxes0 : boxes1;
             const int axis = dec[w].axis;
@@ -748,31 +773,68 @@ __global__ void __launch_bounds__(KP_THREADS, 2)
                     nr += __popc(rm);
                 }
             }
-            /* the moved cells before the children's records */
-            __threadfence();
-            __syncwarp();
-            if (lane == 0) {
-                const uint32_t c = atomicAdd(&q->tail, 2u);
-                if (c + 2u > cap) {
-                    atomicOr(&q->fail, 1u);
-                } else {
+            if (c + 2u > cap) {
+                if (lane == 0) atomicOr(&q->fail, 1u);
+                done = 3;
+            } else {
+                /* lane s writes child s; one fence for the cells and both */
+                if (lane < 2) {
                     kp_task kids[2];
-                    kp_task_children(n, dec[w], nl, kids);
-                    kp_task_store(&pool[c], kids[0]);
-                    kp_task_store(&pool[c + 1], kids[1]);
-                    o.child = c;
-                    /* two in before this one out: pending never passes 0 early */
-                    atomicAdd(&q->pending, 2u);
-                    __threadfence();
-                    atomicExch(&pool[c].ready, epoch);
-                    atomicExch(&pool[c + 1].ready, epoch);
+                    kp_task_children(n, task.path, dec[w], nl, kids);
+                    kp_task_store(&pool[c + lane], kids[lane]);
                 }
+                if (lane == 0 && dr + 1 > path_room) atomicOr(&q->overflow, 1u);
+                __threadfence();
+                __syncwarp();
+                if (lane < 2) atomicExch(&pool[c + lane].ready, epoch);
+                child = c;
             }
         }
         if (lane == 0) {
+            ess_build_node o;
+            for (int a = 0; a < 3; a++) {
+                o.lo[a] = n.lo[a];
+                o.hi[a] = n.hi[a];
+            }
+            o.child = child;
             built[t] = o;
-            atomicSub(&q->pending, 1u);
+            skeys[t] = kp_task_key(dr, task.path);
+            /* the last task done marks the end */
+            const unsigned long long was = atomicAdd(&q->ctr, done);
+            if ((uint32_t)was + (uint32_t)done == (uint32_t)(was >> 32)) atomicExch(&q->finished, epoch);
         }
+        t = __shfl_sync(KD_FULL, next, 0);
+    }
+}
+
+/* The tasks' nodes into the tree at base + their place in the sorted keys
+ * (order: the pool ids by key, the unused ones last): their rank first,
+ * then each node with its children's indices, and as their parent each
+ * child's. A root's parent is its level record's. */
+__global__ void __launch_bounds__(KP_THREADS) kp_rank_kernel(const kp_queue *q, const uint32_t *order, uint32_t *rank)
+{
+    const uint32_t k = blockIdx.x * blockDim.x + threadIdx.x;
+    if (k < (uint32_t)(q->ctr >> 32)) rank[order[k]] = k;
+}
+
+__global__ void __launch_bounds__(KP_THREADS)
+    kp_place_kernel(const kp_queue *q, const uint32_t *order, const uint32_t *rank, const ess_build_node *built,
+                    const kp_node *roots_of, uint32_t roots, uint32_t base, ess_node *out)
+{
+    const uint32_t k = blockIdx.x * blockDim.x + threadIdx.x;
+    if (k >= (uint32_t)(q->ctr >> 32)) return;
+    const uint32_t id = order[k];
+    const ess_build_node b = built[id];
+    ess_node *o = &out[base + k];
+    for (int a = 0; a < 3; a++) {
+        o->lo[a] = b.lo[a];
+        o->hi[a] = b.hi[a];
+    }
+    o->first_child = b.child ? base + rank[b.child] : 0u;
+    if (id < roots) o->parent = roots_of[id].parent;
+    if (b.child) {
+        out[base + rank[b.child]].parent = base + k;
+        out[base + rank[b.child] + 1].parent = base + k;
     }
 }
 
@@ -916,11 +978,12 @@ static ess_status kp_level_arrays(ess_cuda_ctx *c, uint32_t cap, int N, int cur,
 }
 
 /* The tasks below level `level` (count nodes, d_lvl's records, their
- * cells in keys[cc] / boxes[cc]), enqueued; *cap: the pool's size. A
- * forest over `cells` cells whose every leaf owns one has at most
- * 2 cells - 1 nodes. */
+ * cells in keys[cc] / boxes[cc]), and their numbering into K->d_out from
+ * base, enqueued; *cap: the pool's size. A forest over `cells` cells whose
+ * every leaf owns one has at most 2 cells - 1 nodes. */
 static ess_status kp_run_tasks(ess_cuda_ctx *c, const kp_level &L, const kp_node *nodes, uint32_t count,
-                               uint32_t cells, int level, int cc, kp_queue *q, uint32_t *cap_out, ess_error *err)
+                               uint32_t cells, int level, int cc, uint32_t base, kp_queue *q, uint32_t *cap_out,
+                               ess_error *err)
 {
     ess_cuda_kd *K = &c->kd;
     const uint32_t cap = 2 * cells;
@@ -934,13 +997,27 @@ static ess_status kp_run_tasks(ess_cuda_ctx *c, const kp_level &L, const kp_node
         /* a fresh pool: no record carries an epoch yet (they start at 1) */
         ESS_CU(err, cudaMemsetAsync(K->d_tasks, 0, K->tasks_cap, c->stream), "cudaMemsetAsync(cuda kd tasks)");
     }
-    st = kd_reserve(c, &K->d_built, &K->built_cap, sizeof(ess_build_node) * (size_t)cap, what, err);
-    if (st) return st;
     if (++K->task_epoch == 0) {
         /* wrapped: a record of 2^32 builds ago could look ready */
         ESS_CU(err, cudaMemsetAsync(K->d_tasks, 0, K->tasks_cap, c->stream), "cudaMemsetAsync(cuda kd tasks)");
         K->task_epoch = 1;
     }
+    /* the nodes, the sort's keys and ids (in and out), the ranks, CUB's scratch */
+    size_t scratch = 0;
+    ESS_CU(err,
+           cub::DeviceRadixSort::SortPairs(NULL, scratch, (const uint64_t *)NULL, (uint64_t *)NULL,
+                                           (const uint32_t *)NULL, (uint32_t *)NULL, (int)cap, 0, 64, c->stream),
+           "cub::DeviceRadixSort::SortPairs(cuda kd tasks, size query)");
+    const size_t nb = kd_align(sizeof(ess_build_node) * (size_t)cap), kb = kd_align(sizeof(uint64_t) * (size_t)cap),
+                 vb = kd_align(sizeof(uint32_t) * (size_t)cap);
+    st = kd_reserve(c, &K->d_built, &K->built_cap, nb + 2 * kb + 3 * vb + scratch, what, err);
+    if (st) return st;
+    char *m = (char *)K->d_built;
+    ess_build_node *built = (ess_build_node *)m;
+    uint64_t *skeys = (uint64_t *)(m + nb), *skeys2 = (uint64_t *)(m + nb + kb);
+    uint32_t *svals = (uint32_t *)(m + nb + 2 * kb), *order = (uint32_t *)(m + nb + 2 * kb + vb),
+             *rank = (uint32_t *)(m + nb + 2 * kb + 2 * vb);
+    void *tmp = m + nb + 2 * kb + 3 * vb;
     if (!K->task_blocks) {
         int per_sm = 0, sms = 0;
         ESS_CU(err, cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, kp_task_kernel, KP_THREADS, 0),
@@ -950,26 +1027,41 @@ static ess_status kp_run_tasks(ess_cuda_ctx *c, const kp_level &L, const kp_node
         K->task_blocks = (unsigned)((per_sm > 0 ? per_sm : 1) * (sms > 0 ? sms : 1));
     }
     kp_task *pool = (kp_task *)K->d_tasks;
-    kp_task_init_kernel<<<kd_blocks(count, KP_THREADS), KP_THREADS, 0, c->stream>>>(nodes, count, pool, q,
-                                                                                   K->task_epoch);
+    const unsigned blocks = kd_blocks(cap, KP_THREADS);
+    kp_task_init_kernel<<<blocks, KP_THREADS, 0, c->stream>>>(nodes, count, cap, pool, q, skeys, svals,
+                                                             K->task_epoch);
     ESS_CU_LAUNCH(err, "cuda kd task init kernel");
-    kp_task_kernel<<<K->task_blocks, KP_THREADS, 0, c->stream>>>(L, pool, (ess_build_node *)K->d_built, q, cap,
-                                                                K->task_epoch, level, K->keys[cc], K->boxes[cc],
-                                                                K->keys[cc ^ 1], K->boxes[cc ^ 1]);
+    kp_task_kernel<<<K->task_blocks, KP_THREADS, 0, c->stream>>>(
+        L, pool, built, skeys, q, cap, K->task_epoch, level,
+        c->kd_host_numbering ? -1 : KP_PATH_BITS - kp_root_bits(count), K->keys[cc],
+        K->boxes[cc], K->keys[cc ^ 1], K->boxes[cc ^ 1]);
     ESS_CU_LAUNCH(err, "cuda kd task kernel");
+    size_t sb = scratch;
+    ESS_CU(err, cub::DeviceRadixSort::SortPairs(tmp, sb, skeys, skeys2, svals, order, (int)cap, 0, 64, c->stream),
+           "cub::DeviceRadixSort::SortPairs(cuda kd tasks, %u)", cap);
+    kp_rank_kernel<<<blocks, KP_THREADS, 0, c->stream>>>(q, order, rank);
+    ESS_CU_LAUNCH(err, "cuda kd task rank kernel");
+    kp_place_kernel<<<blocks, KP_THREADS, 0, c->stream>>>(q, order, rank, built, nodes, count, base,
+                                                         (ess_node *)K->d_out);
+    ESS_CU_LAUNCH(err, "cuda kd task place kernel");
     return ESS_OK;
 }
 
-/* The tasks' nodes, once the stream is past them: the pool's count. */
+/* The tasks' outcome once the stream is past them: *made, the pool's
+ * nodes; *keyed, whether kp_place_kernel numbered them (else the host
+ * must, from K->d_built). */
 static ess_status kp_tasks_made(ess_cuda_ctx *c, kp_queue *q, uint32_t count, uint32_t cap, int level,
-                                uint32_t *made, ess_error *err)
+                                uint32_t *made, int *keyed, ess_error *err)
 {
     kp_queue hq;
     ESS_CU(err, ess_cuda_copy(c, &hq, q, sizeof hq, cudaMemcpyDeviceToHost), "cuda kd tasks below level %d", level);
-    if (hq.fail || hq.pending || hq.tail > cap || hq.tail < count)
-        return ess_fail(err, ESS_E_INTERNAL, "cuda kd parallel: the tasks below level %d ended with %u nodes of %u%s",
-                        level, hq.tail, cap, hq.fail ? " (pool full)" : "");
-    *made = hq.tail;
+    const uint32_t given = (uint32_t)(hq.ctr >> 32), done = (uint32_t)hq.ctr;
+    if (hq.fail || given != done || given > cap || given < count)
+        return ess_fail(err, ESS_E_INTERNAL,
+                        "cuda kd parallel: the tasks below level %d ended with %u of %u nodes done, %u at most%s",
+                        level, done, given, cap, hq.fail ? " (pool full)" : "");
+    *made = given;
+    *keyed = !hq.overflow;
     return ESS_OK;
 }
 
@@ -1149,15 +1241,19 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     /* the rest as tasks: count nodes of level `level`, their cells in
      * keys[cc] / boxes[cc] */
     uint32_t tasks = 0, pool_cap = 0;
+    int keyed = 1;
     if (count) {
-        st = kp_run_tasks(c, L, (const kp_node *)K->d_lvl[nb], count, cells, level, cc, W.queue, &pool_cap, err);
+        st = kp_run_tasks(c, L, (const kp_node *)K->d_lvl[nb], count, cells, level, cc, base, W.queue, &pool_cap, err);
         if (st) return st;
     }
     ESS_CU(err, cudaEventRecord(K->ev[1], c->stream), "cudaEventRecord(cuda kd split)");
     ESS_CU(err, cudaEventSynchronize(K->ev[1]), "cuda kd parallel split");
     if (count) {
-        st = kp_tasks_made(c, W.queue, count, pool_cap, level, &tasks, err);
+        st = kp_tasks_made(c, W.queue, count, pool_cap, level, &tasks, &keyed, err);
         if (st) return st;
+        if ((uint64_t)base + tasks > out_nodes)
+            return ess_fail(err, ESS_E_INTERNAL, "cuda kd parallel: %u + %u nodes, room for %llu", base, tasks,
+                            (unsigned long long)out_nodes);
     }
     K->slots_dirty = 0;
     /* the partition overwrote the sorted cells */
@@ -1169,32 +1265,30 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     double t0 = ess_cuda_now_ms();
     const uint32_t total = base + tasks;
     ess_node *host = (ess_node *)malloc(sizeof(ess_node) * (size_t)(total ? total : 1));
-    ess_build_node *built = tasks ? (ess_build_node *)malloc(sizeof(ess_build_node) * (size_t)tasks) : NULL;
-    uint32_t *order = tasks ? (uint32_t *)malloc(sizeof(uint32_t) * (size_t)tasks) : NULL;
-    if (!host || (tasks && (!built || !order))) {
-        free(host);
-        free(built);
-        free(order);
-        return ess_fail(err, ESS_E_NOMEM, "cuda kd: out of host memory for %u nodes", total);
-    }
-    cudaError_t e = ess_cuda_copy(c, host, K->d_out, sizeof(ess_node) * (size_t)base, cudaMemcpyDeviceToHost);
-    if (e == cudaSuccess && tasks)
-        e = ess_cuda_copy(c, built, K->d_built, sizeof(ess_build_node) * (size_t)tasks, cudaMemcpyDeviceToHost);
+    if (!host) return ess_fail(err, ESS_E_NOMEM, "cuda kd: out of host memory for %u nodes", total);
+    /* the tasks' nodes came numbered unless a path outgrew its key */
+    cudaError_t e = ess_cuda_copy(c, host, K->d_out, sizeof(ess_node) * (size_t)(keyed ? total : base),
+                                  cudaMemcpyDeviceToHost);
     if (e != cudaSuccess) {
         free(host);
-        free(built);
-        free(order);
         return ess_cuda_fail(err, e, "cudaMemcpyAsync(%u k-d nodes to the host)", total);
     }
     ess_phases_add(ph, "download", ess_cuda_now_ms() - t0);
-    if (tasks) {
-        /* the tasks' nodes numbered after the levels' (kd_level.cuh) */
+    if (!keyed) {
+        /* numbered here (kd_level.cuh) */
         t0 = ess_cuda_now_ms();
-        const int bad = kp_tail_layout(host, base, built, count, tasks, order);
+        ess_build_node *built = (ess_build_node *)malloc(sizeof(ess_build_node) * (size_t)tasks);
+        uint32_t *order = (uint32_t *)malloc(sizeof(uint32_t) * (size_t)tasks);
+        e = built && order ? ess_cuda_copy(c, built, K->d_built, sizeof(ess_build_node) * (size_t)tasks,
+                                           cudaMemcpyDeviceToHost)
+                           : cudaSuccess;
+        const int bad = !built || !order ? -1 : e != cudaSuccess ? -2 : kp_tail_layout(host, base, built, count, tasks, order);
         free(built);
         free(order);
         if (bad) {
             free(host);
+            if (bad == -1) return ess_fail(err, ESS_E_NOMEM, "cuda kd: out of host memory for %u nodes", tasks);
+            if (bad == -2) return ess_cuda_fail(err, e, "cudaMemcpyAsync(%u k-d task nodes to the host)", tasks);
             return ess_fail(err, ESS_E_INTERNAL, "cuda kd parallel: the tasks' %u nodes below level %d are no forest",
                             tasks, level);
         }

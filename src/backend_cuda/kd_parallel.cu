@@ -1161,6 +1161,14 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     while (count && wide) {
         if (level > ESS_HIERARCHY_MAX_HEIGHT)
             return ess_fail(err, ESS_E_INTERNAL, "cuda kd parallel: still %u nodes at level %d", count, level);
+        /* with tasks, no more levels than it takes to halve `cells` down
+         * to narrow nodes: a batch's levels past the switch to the tasks
+         * would still cost their launches */
+        if (L.tasks && N < KP_SMALL_SLOTS) {
+            int lv = 1;
+            while (lv < nlev && ((uint64_t)L.tasks << (lv - 1)) < cells) lv++;
+            nlev = lv;
+        }
         /* level level + k holds at most min(cells, count 2^k) nodes: every
          * node owns a cell, and cells only leave */
         uint32_t bound[KP_BATCH + 1];

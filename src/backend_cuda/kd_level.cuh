@@ -17,7 +17,7 @@
 #define KP_SMALL 256
 /* cells: by default the tasks build below the first level whose splitting
  * nodes hold at most this many (kp_wide) */
-#define KP_TASKS 4096
+#define KP_TASKS 32768
 #define KP_SMALL_SLOTS 5             /* slots an axis the small path keeps in registers (bins <= 4) */
 
 /* A level's sizes, in device memory: written by the level before (the

@@ -17,7 +17,7 @@
 #define KP_SMALL 256
 /* cells: by default the tasks build below the first level whose splitting
  * nodes hold at most this many (kp_wide) */
-#define KP_TASKS 32768
+#define KP_TASKS 4096
 #define KP_SMALL_SLOTS 5             /* slots an axis the small path keeps in registers (bins <= 4) */
 
 /* A level's sizes, in device memory: written by the level before (the
@@ -202,7 +202,8 @@ struct kp_level {
     uint32_t out_cap, next_cap;    /* nodes the output and the next level's records hold */
     int N, deep;
     uint32_t small;                /* kp_small's threshold */
-    uint32_t tasks;                /* kp_wide's threshold */
+    uint32_t tasks;                /* kp_wide's threshold (0: no tasks) */
+    uint32_t block_task;           /* cells: above it, a block's task (kd_parallel.cu) */
     uint64_t mls3, root_vol;
 };
 

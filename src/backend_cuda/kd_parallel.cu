@@ -613,7 +613,8 @@ __global__ void __launch_bounds__(KP_THREADS)
  * of a few thousand cells (bench/RESULTS.md, tenth session); a warp task
  * takes about 7 (eleventh session). */
 
-#define KP_BLOCK_TASK 512        /* cells: above it, a block's task */
+#define KP_BLOCK_TASK 512        /* cells: above it, a block's task (kp_level's block_task) */
+#define KP_TASK_CELLS 65536      /* cells: the most of a build that uses tasks */
 #define KP_BLOCK_ROLE_DIV 4      /* a quarter of the kernel's blocks take block tasks */
 
 /* The tasks' counters, each on a line of its own (every waiting worker
@@ -681,7 +682,7 @@ __device__ __forceinline__ void kp_task_store(kp_task *p, const kp_task &t)
  * more than KP_BLOCK_TASK cells, else 1. */
 __device__ __forceinline__ int kp_queue_of(const kp_task &t, const kp_level &L)
 {
-    return t.seg_count > KP_BLOCK_TASK && !kp_task_node(t, L).halts ? 0 : 1;
+    return t.seg_count > L.block_task && !kp_task_node(t, L).halts ? 0 : 1;
 }
 
 /* Task record t as pool id `id` into its queue's next slot; the caller
@@ -1184,6 +1185,7 @@ static ess_status kp_run_tasks(ess_cuda_ctx *c, const kp_level &L, const kp_node
     char what[160];
     snprintf(what, sizeof what, "the k-d builder's tasks (at most %u)", cap);
     /* the records, then the two queues' slots: ids, ready marks */
+    ESS_CU(err, cudaEventRecord(K->ev[2], c->stream), "cudaEventRecord(cuda kd tasks)");
     const size_t had = K->tasks_cap, rb = kd_align(sizeof(kp_task) * (size_t)cap),
                  qb = kd_align(sizeof(uint32_t) * 2 * (size_t)cap);
     ess_status st = kd_reserve(c, &K->d_tasks, &K->tasks_cap, rb + 2 * qb, what, err);
@@ -1231,12 +1233,15 @@ static ess_status kp_run_tasks(ess_cuda_ctx *c, const kp_level &L, const kp_node
     kp_task_init_kernel<<<blocks, KP_THREADS, 0, c->stream>>>(L, nodes, count, cap, pool, q, v, skeys, svals,
                                                              K->task_epoch);
     ESS_CU_LAUNCH(err, "cuda kd task init kernel");
-    const unsigned role = K->task_blocks / KP_BLOCK_ROLE_DIV > 0 ? K->task_blocks / KP_BLOCK_ROLE_DIV : 1;
+    unsigned div = KP_BLOCK_ROLE_DIV;
+    if (getenv("KPX_ROLE")) div = (unsigned)atoi(getenv("KPX_ROLE"));   /* exp22b only */
+    const unsigned role = K->task_blocks / div > 0 ? K->task_blocks / div : 1;
     kp_task_kernel<<<K->task_blocks > role ? K->task_blocks : role + 1, KP_THREADS, 0, c->stream>>>(
         L, pool, v, built, skeys, q, cap, K->task_epoch, level,
         c->kd_host_numbering ? -1 : KP_PATH_BITS - kp_root_bits(count), role, K->keys[cc], K->boxes[cc],
         K->keys[cc ^ 1], K->boxes[cc ^ 1]);
     ESS_CU_LAUNCH(err, "cuda kd task kernel");
+    ESS_CU(err, cudaEventRecord(K->ev[3], c->stream), "cudaEventRecord(cuda kd tasks)");
     size_t sb = scratch;
     ESS_CU(err, cub::DeviceRadixSort::SortPairs(tmp, sb, skeys, skeys2, svals, order, (int)cap, 0, 64, c->stream),
            "cub::DeviceRadixSort::SortPairs(cuda kd tasks, %u)", cap);
@@ -1276,7 +1281,12 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     memset(&L, 0, sizeof L);
     L.N = N;
     L.small = c->kd_small;
-    L.tasks = c->kd_tasks;
+    /* Tasks where the levels are many and narrow: deep trees of few
+     * cells (bench/RESULTS.md, eleventh session: shallow trees and wide
+     * volumes built slower with them) */
+    L.tasks = p->halt == ESS_HALT_DEEP && n <= KP_TASK_CELLS ? c->kd_tasks : 0u;
+    L.block_task = KP_BLOCK_TASK;
+    if (getenv("KPX_BLOCK")) L.block_task = (uint32_t)atoi(getenv("KPX_BLOCK"));   /* exp22b only */
     L.deep = p->halt == ESS_HALT_DEEP;
     L.mls3 = (uint64_t)p->mls * p->mls * p->mls;
 
@@ -1468,8 +1478,19 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     /* the partition overwrote the sorted cells */
     K->n = 0;
     float f = 0.0f;
-    ESS_CU(err, cudaEventElapsedTime(&f, K->ev[0], K->ev[1]), "cudaEventElapsedTime(cuda kd split)");
-    ess_phases_add(ph, "split", (double)f);
+    if (count) {
+        /* the levels, the tasks, their numbering (kp_run_tasks' events) */
+        const char *names[3] = {"split", "tasks", "order"};
+        const int ev[4] = {0, 2, 3, 1};
+        for (int k = 0; k < 3; k++) {
+            ESS_CU(err, cudaEventElapsedTime(&f, K->ev[ev[k]], K->ev[ev[k + 1]]), "cudaEventElapsedTime(cuda kd %s)",
+                   names[k]);
+            ess_phases_add(ph, names[k], (double)f);
+        }
+    } else {
+        ESS_CU(err, cudaEventElapsedTime(&f, K->ev[0], K->ev[1]), "cudaEventElapsedTime(cuda kd split)");
+        ess_phases_add(ph, "split", (double)f);
+    }
 
     double t0 = ess_cuda_now_ms();
     const uint32_t total = base + tasks;

@@ -172,7 +172,7 @@ static void tasks_build(const kp_level &L, const std::vector<kp_node> &nodes, co
         st->task_nodes++;
         if (m.halts) continue;
         ess_kd_box s[3 * KP_SMALL_SLOTS];
-        kp_small_slots_of(&m, kp_cells{src.keys.data(), src.boxes.data()}, 0, 1, s);
+        kp_small_slots_of<KP_AHEAD>(&m, kp_cells{src.keys.data(), src.boxes.data()}, 0, 1, s);
         const ess_kd_choice d = ess_kd_choose_upto(&m.plan, m.lo, m.hi, s, KP_SMALL_SLOTS, KP_SMALL_SLOTS - 1);
         if (!d.split) continue;
         uint32_t nl = 0, nr = 0;

@@ -97,12 +97,13 @@ ESS_UNROLL
     }
 }
 
-/* KP_AHEAD cells are loaded before any of them is folded, so that a lane
- * has that many loads in flight: one at a time, a task's warp waited a
- * memory latency per cell (bench/RESULTS.md, eleventh session). */
+/* The tasks load KP_AHEAD cells before they fold any, so that a lane has
+ * that many loads in flight: one at a time, a task's warp waited a memory
+ * latency per cell (bench/RESULTS.md, eleventh session). choose loads one
+ * at a time (AHEAD 1): its register budget has no room for more. */
 #define KP_AHEAD 4
 
-template <class CELL>
+template <int AHEAD, class CELL>
 KD_HD void kp_small_slots_of(const kp_node *n, const CELL &cell, uint32_t first, uint32_t step, ess_kd_box *s)
 {
     ess_kd_box acc[3][KP_SMALL_SLOTS];
@@ -112,13 +113,13 @@ ESS_UNROLL
         for (int t = 0; t < KP_SMALL_SLOTS; t++) ess_kd_box_clear(&acc[a][t]);
     const uint32_t e = n->seg_begin + n->seg_count;
     uint32_t i = n->seg_begin + first;
-    for (; i + (KP_AHEAD - 1) * step < e; i += KP_AHEAD * step) {
-        uint64_t key[KP_AHEAD];
-        uint32_t packed[KP_AHEAD];
+    for (; AHEAD > 1 && i + (AHEAD - 1) * step < e; i += AHEAD * step) {
+        uint64_t key[AHEAD];
+        uint32_t packed[AHEAD];
 ESS_UNROLL
-        for (int u = 0; u < KP_AHEAD; u++) cell(i + (uint32_t)u * step, key[u], packed[u]);
+        for (int u = 0; u < AHEAD; u++) cell(i + (uint32_t)u * step, key[u], packed[u]);
 ESS_UNROLL
-        for (int u = 0; u < KP_AHEAD; u++) kp_fold_cell(n, key[u], packed[u], acc);
+        for (int u = 0; u < AHEAD; u++) kp_fold_cell(n, key[u], packed[u], acc);
     }
     for (; i < e; i += step) {
         uint64_t key;
@@ -135,7 +136,7 @@ ESS_UNROLL
 KD_HD void kp_small_slots(const kp_node *n, const uint64_t *keys, const uint32_t *boxes, uint32_t first,
                           uint32_t step, ess_kd_box *s)
 {
-    kp_small_slots_of(n, kp_cells{keys, boxes}, first, step, s);
+    kp_small_slots_of<1>(n, kp_cells{keys, boxes}, first, step, s);
 }
 
 /* A decision with no split (a leaf). */
@@ -203,7 +204,6 @@ struct kp_level {
     int N, deep;
     uint32_t small;                /* kp_small's threshold */
     uint32_t tasks;                /* kp_wide's threshold (0: no tasks) */
-    uint32_t block_task;           /* cells: above it, a block's task (kd_parallel.cu) */
     uint64_t mls3, root_vol;
 };
 

@@ -89,7 +89,21 @@
  * a node, for the most nodes a tree of n cells can have (2n - 1: every leaf
  * owns a cell). The level arrays are reserved for n nodes before the split
  * starts where that takes at most a quarter of the free memory, else grown
- * per batch. Phases: split (events around the levels), download. */
+ * per batch.
+ *
+ * Deep trees of few cells (at most KP_TASK_CELLS) leave the levels once a
+ * level holds no node of more than ESSBENCH_CUDA_KD_TASKS cells (KP_TASKS
+ * by default) that may split: the level kernels return at once from then
+ * on, and one persistent kernel builds the rest node by node as tasks
+ * (see "the tasks" below), then numbers them breadth first by a sort
+ * (kd_level.cuh's kp_task_key). On N-body 256^3 and 512^3 the levels were
+ * tens of microseconds each of dependent launches on a few thousand cells;
+ * as tasks a node waits for its parent only (bench/RESULTS.md, eleventh
+ * session). The trees are the same either way (test_cuda_kd).
+ *
+ * Phases: split (events around the levels), tasks and order (the task
+ * kernel, its numbering; only where tasks ran), download, and numbering
+ * (host, only where the tasks' sort keys overflowed). */
 #include <stdlib.h>
 #include <string.h>
 
@@ -568,14 +582,18 @@ __global__ void __launch_bounds__(KP_THREADS)
         h[1].count = nh.count;
         h[1].cells = nh.cells;
         h[1].base = nh.base;
+        /* without tasks every node is wide (kp_wide): the level kernels go on */
+        if (!L.tasks) h[1].wide = 1;
     }
     uint32_t big = 0, wide = 0;
     if (i < L.count && kp_emit_node(L, nodes, dec, child, S, out, next, i, &big, &wide)) atomicOr(&h[1].fail, 1u);
     /* one atomic a block: a thread's each met the others' on one address */
     big = kp_block_sum<uint32_t>(big);
-    wide = kp_block_sum<uint32_t>(wide);
     if (threadIdx.x == 0 && big) atomicAdd(&h[1].big, big);
-    if (threadIdx.x == 0 && wide) atomicAdd(&h[1].wide, wide);
+    if (L.tasks) {
+        wide = kp_block_sum<uint32_t>(wide);
+        if (threadIdx.x == 0 && wide) atomicAdd(&h[1].wide, wide);
+    }
     if (i < L.cells) kp_scatter_cell(i, keys, boxes, node_of, nodes, dec, child, S, nkeys, nboxes, nnode_of);
 }
 
@@ -613,7 +631,7 @@ __global__ void __launch_bounds__(KP_THREADS)
  * of a few thousand cells (bench/RESULTS.md, tenth session); a warp task
  * takes about 7 (eleventh session). */
 
-#define KP_BLOCK_TASK 512        /* cells: above it, a block's task (kp_level's block_task) */
+#define KP_BLOCK_TASK 256        /* cells: above it, a block's task (256 and 512 beat 2048; eleventh session) */
 #define KP_TASK_CELLS 65536      /* cells: the most of a build that uses tasks */
 #define KP_BLOCK_ROLE_DIV 4      /* a quarter of the kernel's blocks take block tasks */
 
@@ -682,7 +700,7 @@ __device__ __forceinline__ void kp_task_store(kp_task *p, const kp_task &t)
  * more than KP_BLOCK_TASK cells, else 1. */
 __device__ __forceinline__ int kp_queue_of(const kp_task &t, const kp_level &L)
 {
-    return t.seg_count > L.block_task && !kp_task_node(t, L).halts ? 0 : 1;
+    return t.seg_count > KP_BLOCK_TASK && !kp_task_node(t, L).halts ? 0 : 1;
 }
 
 /* Task record t as pool id `id` into its queue's next slot; the caller
@@ -848,7 +866,7 @@ __global__ void __launch_bounds__(KP_THREADS, 1)
             /* (a block task never halts: kp_queue_of) */
             {
                 ess_kd_box s[3 * KP_SMALL_SLOTS];
-                kp_small_slots_of(&n, kp_l2_cells{keys, boxes}, threadIdx.x, KP_THREADS, s);
+                kp_small_slots_of<KP_AHEAD>(&n, kp_l2_cells{keys, boxes}, threadIdx.x, KP_THREADS, s);
                 kp_warp_slots(s);
                 if (lane == 0)
 #pragma unroll
@@ -943,7 +961,7 @@ __global__ void __launch_bounds__(KP_THREADS, 1)
         int split = 0;
         if (!n.halts) {
             ess_kd_box s[3 * KP_SMALL_SLOTS];
-            kp_small_slots_of(&n, kp_l2_cells{keys, boxes}, lane, 32, s);
+            kp_small_slots_of<KP_AHEAD>(&n, kp_l2_cells{keys, boxes}, lane, 32, s);
             kp_warp_slots(s);
             split = kp_warp_choose(n.plan, n.lo, n.hi, s, lane, &wdec[w]);
         }
@@ -1233,9 +1251,7 @@ static ess_status kp_run_tasks(ess_cuda_ctx *c, const kp_level &L, const kp_node
     kp_task_init_kernel<<<blocks, KP_THREADS, 0, c->stream>>>(L, nodes, count, cap, pool, q, v, skeys, svals,
                                                              K->task_epoch);
     ESS_CU_LAUNCH(err, "cuda kd task init kernel");
-    unsigned div = KP_BLOCK_ROLE_DIV;
-    if (getenv("KPX_ROLE")) div = (unsigned)atoi(getenv("KPX_ROLE"));   /* exp22b only */
-    const unsigned role = K->task_blocks / div > 0 ? K->task_blocks / div : 1;
+    const unsigned role = K->task_blocks / KP_BLOCK_ROLE_DIV > 0 ? K->task_blocks / KP_BLOCK_ROLE_DIV : 1;
     kp_task_kernel<<<K->task_blocks > role ? K->task_blocks : role + 1, KP_THREADS, 0, c->stream>>>(
         L, pool, v, built, skeys, q, cap, K->task_epoch, level,
         c->kd_host_numbering ? -1 : KP_PATH_BITS - kp_root_bits(count), role, K->keys[cc], K->boxes[cc],
@@ -1285,8 +1301,6 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
      * cells (bench/RESULTS.md, eleventh session: shallow trees and wide
      * volumes built slower with them) */
     L.tasks = p->halt == ESS_HALT_DEEP && n <= KP_TASK_CELLS ? c->kd_tasks : 0u;
-    L.block_task = KP_BLOCK_TASK;
-    if (getenv("KPX_BLOCK")) L.block_task = (uint32_t)atoi(getenv("KPX_BLOCK"));   /* exp22b only */
     L.deep = p->halt == ESS_HALT_DEEP;
     L.mls3 = (uint64_t)p->mls * p->mls * p->mls;
 

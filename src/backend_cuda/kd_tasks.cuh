@@ -1,0 +1,563 @@
+/* The parallel k-d builder's tasks (kd_parallel.cu has the levels above
+ * them and includes this after the level kernels, whose warp decision,
+ * kp_warp_choose, and slot union, kp_warp_slots, the tasks use too): the
+ * persistent task kernel, the breadth-first numbering of its nodes by a
+ * sort on the GPU, and the host side that enqueues them. The functions per
+ * node are kd_level.cuh's, which tests/test_kd_level.cc runs on the host. */
+#ifndef ESSBENCH_CUDA_KD_TASKS_CUH
+#define ESSBENCH_CUDA_KD_TASKS_CUH
+
+#include <cub/device/device_radix_sort.cuh>
+
+/* ---- the tasks ------------------------------------------------------------------
+ * Below the first level whose nodes are all narrow (kp_wide: at most
+ * ESSBENCH_CUDA_KD_TASKS cells, KP_TASKS by default, or halting), the
+ * level kernels stop and one persistent kernel builds the rest as tasks
+ * (kd_level.cuh), each node as soon as its parent has made it: no level
+ * waits for its widest node, and no node for a launch. A task reduces its
+ * node's cells by slot (kp_small_slots_of, as choose's small path), decides
+ * as choose's warp does (kp_warp_choose), and if the node splits moves its
+ * cells into the other cell buffer, the left side forwards from the
+ * segment's start and the right one backwards from its end (the order
+ * within a segment changes no decision: slots are unions), then publishes
+ * its two children as tasks.
+ *
+ * Two queues: a node of more than KP_BLOCK_TASK cells is a block's task
+ * (the block's warps share its cells, then unite their slots in shared
+ * memory), a smaller one a warp's. The kernel's first blocks take block
+ * tasks, the others' warps warp tasks. A queue is an array of slots,
+ * filled in order: a task's slot names its pool id and is marked ready
+ * (with the build's epoch, so nothing needs clearing between builds) once
+ * the record is written. A worker takes the next ticket and waits for that
+ * slot, or for the end (`pending`, the tasks made and not done, reaching
+ * 0). A slot is only ever waited on by the worker that holds its ticket,
+ * and filled by a task taken earlier, whose worker is running: no worker
+ * waits on one that has not started, whatever the grid.
+ *
+ * The records and cells a task reads were written by other SMs in this
+ * kernel, possibly over lines this SM cached two depths before (the two
+ * cell buffers alternate): every such load goes through L2 (__ldcg), every
+ * such store too (__stcg), and a slot is marked ready after a fence
+ * behind its writes, and read before a fence ahead of the reads. N-body
+ * 256^3's level kernels took about 27 us a level, five dependent launches
+ * of a few thousand cells (bench/RESULTS.md, tenth session); a warp task
+ * takes about 7 (eleventh session). */
+
+#define KP_BLOCK_TASK 256        /* cells: above it, a block's task (256 and 512 beat 2048; eleventh session) */
+#define KP_TASK_CELLS 65536      /* cells: the most of a build that uses tasks */
+#define KP_BLOCK_ROLE_DIV 4      /* a quarter of the kernel's blocks take block tasks */
+
+/* The tasks' counters, each on a line of its own (every waiting worker
+ * reads `finished`, which must not slow the atomics on the others). */
+struct kp_queue {
+    uint32_t head[2];          /* the next ticket: block tasks, warp tasks */
+    uint32_t pad0[30];
+    uint32_t tail[2];          /* the next free slot of each queue */
+    uint32_t pad1[30];
+    uint32_t given;            /* pool ids given out */
+    uint32_t pad2[31];
+    uint32_t pending;          /* tasks made and not yet done */
+    uint32_t pad3[31];
+    uint32_t finished;         /* the epoch, once every task is done */
+    uint32_t fail;             /* a split found the pool full (ruled out by its size; checked) */
+    uint32_t overflow;         /* a path outgrew its key (kp_task_key): number on the host */
+    uint32_t pad4[29];
+};
+
+/* The queues' slots: ids[q * cap + k], ready[q * cap + k]. */
+struct kp_slots_view {
+    uint32_t *ids;
+    uint32_t *ready;
+};
+
+/* A task's cells, read through L2. */
+struct kp_l2_cells {
+    const uint64_t *keys;
+    const uint32_t *boxes;
+    __device__ __forceinline__ void operator()(uint32_t i, uint64_t &key, uint32_t &box) const
+    {
+        key = __ldcg(keys + i);
+        box = __ldcg(boxes + i);
+    }
+};
+
+__device__ __forceinline__ kp_task kp_task_load(const kp_task *p)
+{
+    kp_task t;
+    for (int a = 0; a < 3; a++) {
+        t.lo[a] = __ldcg(&p->lo[a]);
+        t.hi[a] = __ldcg(&p->hi[a]);
+    }
+    t.seg_begin = __ldcg(&p->seg_begin);
+    t.seg_count = __ldcg(&p->seg_count);
+    t.depth = __ldcg(&p->depth);
+    t.path = __ldcg((const unsigned long long *)&p->path);
+    t.ready = 0;
+    return t;
+}
+
+__device__ __forceinline__ void kp_task_store(kp_task *p, const kp_task &t)
+{
+    for (int a = 0; a < 3; a++) {
+        __stcg(&p->lo[a], t.lo[a]);
+        __stcg(&p->hi[a], t.hi[a]);
+    }
+    __stcg(&p->seg_begin, t.seg_begin);
+    __stcg(&p->seg_count, t.seg_count);
+    __stcg(&p->depth, t.depth);
+    __stcg((unsigned long long *)&p->path, (unsigned long long)t.path);
+}
+
+/* The queue of a task: 0 (a block's) for a node that may split and has
+ * more than KP_BLOCK_TASK cells, else 1. */
+__device__ __forceinline__ int kp_queue_of(const kp_task &t, const kp_level &L)
+{
+    return t.seg_count > KP_BLOCK_TASK && !kp_task_node(t, L).halts ? 0 : 1;
+}
+
+/* Task record t as pool id `id` into its queue's next slot; the caller
+ * fences and then marks the slot ready (kp_mark). Returns the slot's
+ * index into ready. */
+__device__ __forceinline__ uint32_t kp_enqueue(kp_queue *q, kp_slots_view v, uint32_t cap, kp_task *pool,
+                                               uint32_t id, const kp_task &t, const kp_level &L)
+{
+    const int qi = kp_queue_of(t, L);
+    const uint32_t k = (uint32_t)qi * cap + atomicAdd(&q->tail[qi], 1u);
+    kp_task_store(&pool[id], t);
+    __stcg(&v.ids[k], id);
+    return k;
+}
+
+/* The counters before the roots are queued. */
+__global__ void kp_queue_reset_kernel(kp_queue *q, uint32_t count)
+{
+    if (threadIdx.x) return;
+    q->head[0] = q->head[1] = 0;
+    q->tail[0] = q->tail[1] = 0;
+    q->given = count;
+    q->pending = count;
+    q->finished = 0;
+    q->fail = 0;
+    q->overflow = 0;
+}
+
+/* The forest's roots: the level's nodes as pool records 0..count-1 in
+ * their queues, and the counters; every sort key of the pool beyond them
+ * the largest, so that the unused ids sort last. */
+__global__ void __launch_bounds__(KP_THREADS)
+    kp_task_init_kernel(kp_level L, const kp_node *nodes, uint32_t count, uint32_t cap, kp_task *pool, kp_queue *q,
+                        kp_slots_view v, uint64_t *skeys, uint32_t *svals, uint32_t epoch)
+{
+    const uint32_t j = blockIdx.x * blockDim.x + threadIdx.x;
+    if (j < cap) {
+        skeys[j] = ~0ull;
+        svals[j] = j;
+    }
+    if (j >= count) return;
+    kp_task t;
+    for (int a = 0; a < 3; a++) {
+        t.lo[a] = nodes[j].lo[a];
+        t.hi[a] = nodes[j].hi[a];
+    }
+    t.seg_begin = nodes[j].seg_begin;
+    t.seg_count = nodes[j].seg_count;
+    t.depth = nodes[j].depth;
+    t.path = j;
+    t.ready = 0;
+    /* the counters were set by kp_queue_reset_kernel */
+    const uint32_t k = kp_enqueue(q, v, cap, pool, j, t, L);
+    __threadfence();
+    atomicExch(&v.ready[k], epoch);
+}
+
+/* Waits (thread `lead` of the caller) for ticket t's slot of queue qi, or
+ * the end: the slot's pool id, or UINT32_MAX once every task is done. */
+__device__ __forceinline__ uint32_t kp_wait(const kp_queue *q, kp_slots_view v, uint32_t cap, int qi, uint32_t t,
+                                            uint32_t epoch)
+{
+    const uint32_t k = (uint32_t)qi * cap + t;
+    for (uint32_t polls = 0;; polls++) {
+        if (*(volatile const uint32_t *)&v.ready[k] == epoch) break;
+        if ((polls & 3u) == 3u && *(volatile const uint32_t *)&q->finished == epoch) return UINT32_MAX;
+        __nanosleep(32);
+    }
+    __threadfence();
+    return __ldcg(&v.ids[k]);
+}
+
+/* A task done: the last one marks the end. */
+__device__ __forceinline__ void kp_done(kp_queue *q, uint32_t epoch)
+{
+    if (atomicSub(&q->pending, 1u) == 1u) atomicExch(&q->finished, epoch);
+}
+
+/* The children of a split task: pool ids (*first, first + 1) taken, their
+ * records written and queued; fail and overflow noted. Returns the two
+ * slots (k[0], k[1]) to mark once the caller's writes are fenced, or 0 when
+ * the pool is full (the node then stays a leaf). */
+__device__ __forceinline__ int kp_make_children(kp_queue *q, kp_slots_view v, uint32_t cap, kp_task *pool,
+                                                const kp_level &L, const kp_node &n, const kp_task &task,
+                                                const ess_kd_choice &d, uint32_t nl, int32_t dr, int32_t path_room,
+                                                uint32_t *first, uint32_t k[2])
+{
+    const uint32_t c = atomicAdd(&q->given, 2u);
+    if (c + 2u > cap) {
+        atomicOr(&q->fail, 1u);
+        return 0;
+    }
+    if (dr + 1 > path_room) atomicOr(&q->overflow, 1u);
+    kp_task kids[2];
+    kp_task_children(n, task.path, d, nl, kids);
+    atomicAdd(&q->pending, 2u);   /* before this task is done: pending never reaches 0 early */
+    for (int s = 0; s < 2; s++) k[s] = kp_enqueue(q, v, cap, pool, c + (uint32_t)s, kids[s], L);
+    *first = c;
+    return 1;
+}
+
+/* A task's outcome: its node (box, first child's pool id) and sort key. */
+__device__ __forceinline__ void kp_record(ess_build_node *built, uint64_t *skeys, uint32_t id, const kp_node &n,
+                                          uint32_t child, int32_t dr, uint64_t path)
+{
+    ess_build_node o;
+    for (int a = 0; a < 3; a++) {
+        o.lo[a] = n.lo[a];
+        o.hi[a] = n.hi[a];
+    }
+    o.child = child;
+    built[id] = o;
+    skeys[id] = kp_task_key(dr, path);
+}
+
+/* Where a cell goes in its split node's segment [b, b + cnt): left ones
+ * forwards from b (nl before it), right ones backwards from the end (nr
+ * before it). */
+__device__ __forceinline__ uint32_t kp_dest(bool left, uint32_t b, uint32_t cnt, uint32_t nl, uint32_t nr)
+{
+    return left ? b + nl : b + cnt - 1u - nr;
+}
+
+/* Shared memory of a block task. */
+struct kp_block_smem {
+    kp_task task;
+    uint32_t id;
+    int split;
+    ess_kd_choice dec;
+    ess_kd_box slots[KP_THREADS / 32][3 * KP_SMALL_SLOTS];
+    uint32_t count[2][KP_THREADS / 32];   /* a round's left and right cells per warp */
+};
+
+/* The tasks, until every one is done. Cells of a node at depth depth0 + k
+ * are in buffer k & 1 (buffer 0: the level's). Task id leaves built[id]
+ * and its sort key skeys[id] (kp_task_key); path_room: the levels below
+ * the roots whose paths fit their key. */
+__global__ void __launch_bounds__(KP_THREADS, 1)
+    kp_task_kernel(kp_level L, kp_task *pool, kp_slots_view v, ess_build_node *built, uint64_t *skeys, kp_queue *q,
+                   uint32_t cap, uint32_t epoch, int32_t depth0, int32_t path_room, unsigned block_role,
+                   uint64_t *keys0, uint32_t *boxes0, uint64_t *keys1, uint32_t *boxes1)
+{
+    __shared__ kp_block_smem sm;
+    __shared__ ess_kd_choice wdec[KP_THREADS / 32];
+    const uint32_t lane = threadIdx.x & 31, w = threadIdx.x >> 5, below = (1u << lane) - 1u;
+    if (blockIdx.x < block_role) {
+        /* ---- block tasks ---- */
+        for (;;) {
+            if (threadIdx.x == 0) {
+                const uint32_t t = atomicAdd(&q->head[0], 1u);
+                sm.id = t < cap ? kp_wait(q, v, cap, 0, t, epoch) : UINT32_MAX;
+                if (sm.id != UINT32_MAX) sm.task = kp_task_load(&pool[sm.id]);
+            }
+            __syncthreads();
+            const uint32_t id = sm.id;
+            if (id == UINT32_MAX) return;
+            const kp_task task = sm.task;
+            const kp_node n = kp_task_node(task, L);
+            const int32_t dr = n.depth - depth0;
+            const bool odd = (dr & 1) != 0;
+            const uint64_t *keys = odd ? keys1 : keys0;
+            const uint32_t *boxes = odd ? boxes1 : boxes0;
+            /* (a block task never halts: kp_queue_of) */
+            {
+                ess_kd_box s[3 * KP_SMALL_SLOTS];
+                kp_small_slots_of<KP_AHEAD>(&n, kp_l2_cells{keys, boxes}, threadIdx.x, KP_THREADS, s);
+                kp_warp_slots(s);
+                if (lane == 0)
+#pragma unroll
+                    for (int b = 0; b < 3 * KP_SMALL_SLOTS; b++) sm.slots[w][b] = s[b];
+            }
+            __syncthreads();
+            if (w == 0) {
+                if (lane < 3 * KP_SMALL_SLOTS)
+                    for (uint32_t o = 1; o < KP_THREADS / 32; o++) ess_kd_box_union(&sm.slots[0][lane], &sm.slots[o][lane]);
+                __syncwarp();
+                ess_kd_box s[3 * KP_SMALL_SLOTS];
+#pragma unroll
+                for (int b = 0; b < 3 * KP_SMALL_SLOTS; b++) s[b] = sm.slots[0][b];
+                const int split = kp_warp_choose(n.plan, n.lo, n.hi, s, lane, &sm.dec);
+                if (lane == 0) sm.split = split;
+            }
+            __syncthreads();
+            uint32_t child = 0;
+            if (sm.split) {
+                uint64_t *nkeys = odd ? keys0 : keys1;
+                uint32_t *nboxes = odd ? boxes0 : boxes1;
+                const int axis = sm.dec.axis;
+                const int32_t plane = sm.dec.plane >> ESS_KD_CELL_LOG;
+                const uint32_t b = n.seg_begin, cnt = n.seg_count;
+                uint32_t nl = 0, nr = 0;
+                for (uint32_t i0 = 0; i0 < cnt; i0 += KP_THREADS) {
+                    const uint32_t i = i0 + threadIdx.x;
+                    const bool in = i < cnt;
+                    uint64_t key = in ? __ldcg(keys + b + i) : 0;
+                    uint32_t box = in ? __ldcg(boxes + b + i) : 0;
+                    const bool left = in && kd_cell_axis(key, axis) < plane;
+                    const uint32_t lm = __ballot_sync(KD_FULL, left), rm = __ballot_sync(KD_FULL, in && !left);
+                    if (lane == 0) {
+                        sm.count[0][w] = __popc(lm);
+                        sm.count[1][w] = __popc(rm);
+                    }
+                    __syncthreads();
+                    uint32_t bl = 0, br = 0, tl = 0, tr = 0;
+                    for (uint32_t o = 0; o < KP_THREADS / 32; o++) {
+                        if (o < w) {
+                            bl += sm.count[0][o];
+                            br += sm.count[1][o];
+                        }
+                        tl += sm.count[0][o];
+                        tr += sm.count[1][o];
+                    }
+                    if (in) {
+                        const uint32_t at =
+                            left ? kp_dest(true, b, cnt, nl + bl + __popc(lm & below), 0)
+                                 : kp_dest(false, b, cnt, 0, nr + br + __popc(rm & below));
+                        __stcg(nkeys + at, key);
+                        __stcg(nboxes + at, box);
+                    }
+                    nl += tl;
+                    nr += tr;
+                    __syncthreads();
+                }
+                /* every thread's moved cells before the children are marked */
+                __threadfence();
+                __syncthreads();
+                if (threadIdx.x == 0) {
+                    uint32_t k[2];
+                    if (kp_make_children(q, v, cap, pool, L, n, task, sm.dec, nl, dr, path_room, &child, k)) {
+                        __threadfence();
+                        atomicExch(&v.ready[k[0]], epoch);
+                        atomicExch(&v.ready[k[1]], epoch);
+                    }
+                }
+            }
+            if (threadIdx.x == 0) {
+                kp_record(built, skeys, id, n, child, dr, task.path);
+                kp_done(q, epoch);
+            }
+            __syncthreads();
+        }
+    }
+    /* ---- warp tasks ---- */
+    for (;;) {
+        uint32_t id = 0;
+        if (lane == 0) {
+            const uint32_t t = atomicAdd(&q->head[1], 1u);
+            id = t < cap ? kp_wait(q, v, cap, 1, t, epoch) : UINT32_MAX;
+        }
+        id = __shfl_sync(KD_FULL, id, 0);
+        if (id == UINT32_MAX) return;
+        const kp_task task = kp_task_load(&pool[id]);
+        const kp_node n = kp_task_node(task, L);
+        const int32_t dr = n.depth - depth0;
+        const bool odd = (dr & 1) != 0;
+        const uint64_t *keys = odd ? keys1 : keys0;
+        const uint32_t *boxes = odd ? boxes1 : boxes0;
+        int split = 0;
+        if (!n.halts) {
+            ess_kd_box s[3 * KP_SMALL_SLOTS];
+            kp_small_slots_of<KP_AHEAD>(&n, kp_l2_cells{keys, boxes}, lane, 32, s);
+            kp_warp_slots(s);
+            split = kp_warp_choose(n.plan, n.lo, n.hi, s, lane, &wdec[w]);
+        }
+        uint32_t child = 0;
+        if (split) {
+            __syncwarp();
+            uint64_t *nkeys = odd ? keys0 : keys1;
+            uint32_t *nboxes = odd ? boxes0 : boxes1;
+            const int axis = wdec[w].axis;
+            const int32_t plane = wdec[w].plane >> ESS_KD_CELL_LOG;
+            const uint32_t b = n.seg_begin, cnt = n.seg_count;
+            uint32_t nl = 0, nr = 0;
+            for (uint32_t i0 = 0; i0 < cnt; i0 += 32 * KP_AHEAD) {
+                /* KP_AHEAD rounds of 32 cells loaded first (kp_small_slots_of) */
+                uint64_t key[KP_AHEAD];
+                uint32_t box[KP_AHEAD];
+#pragma unroll
+                for (int u = 0; u < KP_AHEAD; u++) {
+                    const uint32_t i = i0 + 32u * u + lane;
+                    key[u] = i < cnt ? __ldcg(keys + b + i) : 0;
+                    box[u] = i < cnt ? __ldcg(boxes + b + i) : 0;
+                }
+#pragma unroll
+                for (int u = 0; u < KP_AHEAD; u++) {
+                    const uint32_t i = i0 + 32u * u + lane;
+                    const bool in = i < cnt;
+                    const bool left = in && kd_cell_axis(key[u], axis) < plane;
+                    const uint32_t lm = __ballot_sync(KD_FULL, left), rm = __ballot_sync(KD_FULL, in && !left);
+                    if (in) {
+                        const uint32_t at = left ? kp_dest(true, b, cnt, nl + __popc(lm & below), 0)
+                                                 : kp_dest(false, b, cnt, 0, nr + __popc(rm & below));
+                        __stcg(nkeys + at, key[u]);
+                        __stcg(nboxes + at, box[u]);
+                    }
+                    nl += __popc(lm);
+                    nr += __popc(rm);
+                }
+            }
+            __threadfence();
+            __syncwarp();
+            if (lane == 0) {
+                uint32_t k[2];
+                if (kp_make_children(q, v, cap, pool, L, n, task, wdec[w], nl, dr, path_room, &child, k)) {
+                    __threadfence();
+                    atomicExch(&v.ready[k[0]], epoch);
+                    atomicExch(&v.ready[k[1]], epoch);
+                }
+            }
+        }
+        if (lane == 0) {
+            kp_record(built, skeys, id, n, child, dr, task.path);
+            kp_done(q, epoch);
+        }
+    }
+}
+
+/* The tasks' nodes into the tree at base + their place in the sorted keys
+ * (order: the pool ids by key, the unused ones last): their rank first,
+ * then each node with its children's indices, and as their parent each
+ * child's. A root's parent is its level record's. */
+__global__ void __launch_bounds__(KP_THREADS)
+    kp_rank_kernel(const kp_queue *q, const uint32_t *order, uint32_t *rank, uint32_t cap)
+{
+    const uint32_t k = blockIdx.x * blockDim.x + threadIdx.x;
+    if (k < min(q->given, cap)) rank[order[k]] = k;
+}
+
+__global__ void __launch_bounds__(KP_THREADS)
+    kp_place_kernel(const kp_queue *q, const uint32_t *order, const uint32_t *rank, const ess_build_node *built,
+                    const kp_node *roots_of, uint32_t roots, uint32_t base, ess_node *out, uint32_t cap)
+{
+    const uint32_t k = blockIdx.x * blockDim.x + threadIdx.x;
+    if (k >= min(q->given, cap)) return;
+    const uint32_t id = order[k];
+    const ess_build_node b = built[id];
+    ess_node *o = &out[base + k];
+    for (int a = 0; a < 3; a++) {
+        o->lo[a] = b.lo[a];
+        o->hi[a] = b.hi[a];
+    }
+    o->first_child = b.child ? base + rank[b.child] : 0u;
+    if (id < roots) o->parent = roots_of[id].parent;
+    if (b.child) {
+        out[base + rank[b.child]].parent = base + k;
+        out[base + rank[b.child] + 1].parent = base + k;
+    }
+}
+
+/* The tasks below level `level` (count nodes, d_lvl's records, their
+ * cells in keys[cc] / boxes[cc]), and their numbering into K->d_out from
+ * base, enqueued; *cap: the pool's size. A forest over `cells` cells whose
+ * every leaf owns one has at most 2 cells - 1 nodes. */
+static ess_status kp_run_tasks(ess_cuda_ctx *c, const kp_level &L, const kp_node *nodes, uint32_t count,
+                               uint32_t cells, int level, int cc, uint32_t base, kp_queue *q, uint32_t *cap_out,
+                               ess_error *err)
+{
+    ess_cuda_kd *K = &c->kd;
+    const uint32_t cap = 2 * cells;
+    *cap_out = cap;
+    char what[160];
+    snprintf(what, sizeof what, "the k-d builder's tasks (at most %u)", cap);
+    /* the records, then the two queues' slots: ids, ready marks */
+    ESS_CU(err, cudaEventRecord(K->ev[2], c->stream), "cudaEventRecord(cuda kd tasks)");
+    const size_t had = K->tasks_cap, rb = kd_align(sizeof(kp_task) * (size_t)cap),
+                 qb = kd_align(sizeof(uint32_t) * 2 * (size_t)cap);
+    ess_status st = kd_reserve(c, &K->d_tasks, &K->tasks_cap, rb + 2 * qb, what, err);
+    if (st) return st;
+    if (K->tasks_cap != had) {
+        /* fresh slots: none carries an epoch yet (they start at 1) */
+        ESS_CU(err, cudaMemsetAsync(K->d_tasks, 0, K->tasks_cap, c->stream), "cudaMemsetAsync(cuda kd tasks)");
+    }
+    if (++K->task_epoch == 0) {
+        /* wrapped: a record of 2^32 builds ago could look ready */
+        ESS_CU(err, cudaMemsetAsync(K->d_tasks, 0, K->tasks_cap, c->stream), "cudaMemsetAsync(cuda kd tasks)");
+        K->task_epoch = 1;
+    }
+    /* the nodes, the sort's keys and ids (in and out), the ranks, CUB's scratch */
+    size_t scratch = 0;
+    ESS_CU(err,
+           cub::DeviceRadixSort::SortPairs(NULL, scratch, (const uint64_t *)NULL, (uint64_t *)NULL,
+                                           (const uint32_t *)NULL, (uint32_t *)NULL, (int)cap, 0, 64, c->stream),
+           "cub::DeviceRadixSort::SortPairs(cuda kd tasks, size query)");
+    const size_t nb = kd_align(sizeof(ess_build_node) * (size_t)cap), kb = kd_align(sizeof(uint64_t) * (size_t)cap),
+                 vb = kd_align(sizeof(uint32_t) * (size_t)cap);
+    st = kd_reserve(c, &K->d_built, &K->built_cap, nb + 2 * kb + 3 * vb + scratch, what, err);
+    if (st) return st;
+    char *m = (char *)K->d_built;
+    ess_build_node *built = (ess_build_node *)m;
+    uint64_t *skeys = (uint64_t *)(m + nb), *skeys2 = (uint64_t *)(m + nb + kb);
+    uint32_t *svals = (uint32_t *)(m + nb + 2 * kb), *order = (uint32_t *)(m + nb + 2 * kb + vb),
+             *rank = (uint32_t *)(m + nb + 2 * kb + 2 * vb);
+    void *tmp = m + nb + 2 * kb + 3 * vb;
+    if (!K->task_blocks) {
+        int per_sm = 0, sms = 0;
+        ESS_CU(err, cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, kp_task_kernel, KP_THREADS, 0),
+               "cudaOccupancyMaxActiveBlocksPerMultiprocessor(cuda kd tasks)");
+        ESS_CU(err, cudaDeviceGetAttribute(&sms, cudaDevAttrMultiProcessorCount, c->device),
+               "cudaDeviceGetAttribute(multiprocessors of device %d)", c->device);
+        K->task_blocks = (unsigned)((per_sm > 0 ? per_sm : 1) * (sms > 0 ? sms : 1));
+    }
+    kp_task *pool = (kp_task *)K->d_tasks;
+    kp_slots_view v;
+    v.ids = (uint32_t *)((char *)K->d_tasks + rb);
+    v.ready = (uint32_t *)((char *)K->d_tasks + rb + qb);
+    const unsigned blocks = kd_blocks(cap, KP_THREADS);
+    kp_queue_reset_kernel<<<1, 32, 0, c->stream>>>(q, count);
+    ESS_CU_LAUNCH(err, "cuda kd task counters kernel");
+    kp_task_init_kernel<<<blocks, KP_THREADS, 0, c->stream>>>(L, nodes, count, cap, pool, q, v, skeys, svals,
+                                                             K->task_epoch);
+    ESS_CU_LAUNCH(err, "cuda kd task init kernel");
+    const unsigned role = K->task_blocks / KP_BLOCK_ROLE_DIV > 0 ? K->task_blocks / KP_BLOCK_ROLE_DIV : 1;
+    kp_task_kernel<<<K->task_blocks > role ? K->task_blocks : role + 1, KP_THREADS, 0, c->stream>>>(
+        L, pool, v, built, skeys, q, cap, K->task_epoch, level,
+        c->kd_host_numbering ? -1 : KP_PATH_BITS - kp_root_bits(count), role, K->keys[cc], K->boxes[cc],
+        K->keys[cc ^ 1], K->boxes[cc ^ 1]);
+    ESS_CU_LAUNCH(err, "cuda kd task kernel");
+    ESS_CU(err, cudaEventRecord(K->ev[3], c->stream), "cudaEventRecord(cuda kd tasks)");
+    size_t sb = scratch;
+    ESS_CU(err, cub::DeviceRadixSort::SortPairs(tmp, sb, skeys, skeys2, svals, order, (int)cap, 0, 64, c->stream),
+           "cub::DeviceRadixSort::SortPairs(cuda kd tasks, %u)", cap);
+    kp_rank_kernel<<<blocks, KP_THREADS, 0, c->stream>>>(q, order, rank, cap);
+    ESS_CU_LAUNCH(err, "cuda kd task rank kernel");
+    kp_place_kernel<<<blocks, KP_THREADS, 0, c->stream>>>(q, order, rank, built, nodes, count, base,
+                                                         (ess_node *)K->d_out, cap);
+    ESS_CU_LAUNCH(err, "cuda kd task place kernel");
+    return ESS_OK;
+}
+
+/* The tasks' outcome once the stream is past them: *made, the pool's
+ * nodes; *keyed, whether kp_place_kernel numbered them (else the host
+ * must, from K->d_built). */
+static ess_status kp_tasks_made(ess_cuda_ctx *c, kp_queue *q, uint32_t count, uint32_t cap, int level,
+                                uint32_t *made, int *keyed, ess_error *err)
+{
+    kp_queue hq;
+    ESS_CU(err, ess_cuda_copy(c, &hq, q, sizeof hq, cudaMemcpyDeviceToHost), "cuda kd tasks below level %d", level);
+    if (hq.fail || hq.pending || hq.given > cap || hq.given < count || hq.tail[0] + hq.tail[1] != hq.given)
+        return ess_fail(err, ESS_E_INTERNAL,
+                        "cuda kd parallel: the tasks below level %d ended with %u nodes (%u + %u queued), %u pending, "
+                        "%u at most%s",
+                        level, hq.given, hq.tail[0], hq.tail[1], hq.pending, cap, hq.fail ? " (pool full)" : "");
+    *made = hq.given;
+    *keyed = !hq.overflow;
+    return ESS_OK;
+}
+
+#endif

@@ -292,7 +292,7 @@ struct kp_task {
     int32_t lo[3], hi[3];
     uint32_t seg_begin, seg_count;
     int32_t depth;
-    uint32_t ready;            /* the build's epoch once the record may be read */
+    uint32_t pad;
     uint64_t path;             /* kp_task_key's path */
 };
 
@@ -348,7 +348,7 @@ KD_HD void kp_task_children(const kp_node &n, uint64_t path, const ess_kd_choice
         c[s].seg_begin = s ? n.seg_begin + nl : n.seg_begin;
         c[s].seg_count = s ? n.seg_count - nl : nl;
         c[s].depth = n.depth + 1;
-        c[s].ready = 0;
+        c[s].pad = 0;
         c[s].path = path << 1 | (uint64_t)s;
     }
 }

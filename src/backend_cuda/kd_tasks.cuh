@@ -31,8 +31,11 @@
  * the record is written. A worker takes the next ticket and waits for that
  * slot, or for the end (`pending`, the tasks made and not done, reaching
  * 0). A slot is only ever waited on by the worker that holds its ticket,
- * and filled by a task taken earlier, whose worker is running: no worker
- * waits on one that has not started, whatever the grid.
+ * and filled by its parent's worker once that parent is taken. Every
+ * worker that has taken a ticket is running, and the block tasks' workers
+ * are the grid's first blocks (dispatched first, and the grid is what the
+ * device holds at once): a parent waiting in either queue is taken, and
+ * no worker waits on one that has not started.
  *
  * The records and cells a task reads were written by other SMs in this
  * kernel, possibly over lines this SM cached two depths before (the two
@@ -92,7 +95,7 @@ __device__ __forceinline__ kp_task kp_task_load(const kp_task *p)
     t.seg_count = __ldcg(&p->seg_count);
     t.depth = __ldcg(&p->depth);
     t.path = __ldcg((const unsigned long long *)&p->path);
-    t.ready = 0;
+    t.pad = 0;
     return t;
 }
 
@@ -116,8 +119,8 @@ __device__ __forceinline__ int kp_queue_of(const kp_task &t, const kp_level &L)
 }
 
 /* Task record t as pool id `id` into its queue's next slot; the caller
- * fences and then marks the slot ready (kp_mark). Returns the slot's
- * index into ready. */
+ * fences and then marks the slot ready (v.ready[k] = epoch). Returns the
+ * slot's index k. */
 __device__ __forceinline__ uint32_t kp_enqueue(kp_queue *q, kp_slots_view v, uint32_t cap, kp_task *pool,
                                                uint32_t id, const kp_task &t, const kp_level &L)
 {
@@ -163,7 +166,7 @@ __global__ void __launch_bounds__(KP_THREADS)
     t.seg_count = nodes[j].seg_count;
     t.depth = nodes[j].depth;
     t.path = j;
-    t.ready = 0;
+    t.pad = 0;
     /* the counters were set by kp_queue_reset_kernel */
     const uint32_t k = kp_enqueue(q, v, cap, pool, j, t, L);
     __threadfence();
@@ -486,7 +489,7 @@ static ess_status kp_run_tasks(ess_cuda_ctx *c, const kp_level &L, const kp_node
         ESS_CU(err, cudaMemsetAsync(K->d_tasks, 0, K->tasks_cap, c->stream), "cudaMemsetAsync(cuda kd tasks)");
     }
     if (++K->task_epoch == 0) {
-        /* wrapped: a record of 2^32 builds ago could look ready */
+        /* wrapped: a slot marked 2^32 builds ago could look ready */
         ESS_CU(err, cudaMemsetAsync(K->d_tasks, 0, K->tasks_cap, c->stream), "cudaMemsetAsync(cuda kd tasks)");
         K->task_epoch = 1;
     }

@@ -89,7 +89,21 @@
  * a node, for the most nodes a tree of n cells can have (2n - 1: every leaf
  * owns a cell). The level arrays are reserved for n nodes before the split
  * starts where that takes at most a quarter of the free memory, else grown
- * per batch. Phases: split (events around the levels), download. */
+ * per batch.
+ *
+ * Deep trees of few cells (at most KP_TASK_CELLS) leave the levels once a
+ * level holds no node of more than ESSBENCH_CUDA_KD_TASKS cells (KP_TASKS
+ * by default) that may split: the level kernels return at once from then
+ * on, and one persistent kernel builds the rest node by node as tasks
+ * (kd_tasks.cuh), then numbers them breadth first by a sort
+ * (kd_level.cuh's kp_task_key). On N-body 256^3 and 512^3 the levels were
+ * tens of microseconds each of dependent launches on a few thousand cells;
+ * as tasks a node waits for its parent only (bench/RESULTS.md, eleventh
+ * session). The trees are the same either way (test_cuda_kd).
+ *
+ * Phases: split (events around the levels), tasks and order (the task
+ * kernel, its numbering; only where tasks ran), download, and numbering
+ * (host, only where the tasks' sort keys overflowed). */
 #include <stdlib.h>
 #include <string.h>
 
@@ -134,6 +148,10 @@ __device__ __forceinline__ void kp_after_previous()
     cudaGridDependencySynchronize();
 #endif
 }
+
+/* A level that the tasks build (kp_wide): its level kernels return at
+ * once, and so do those of the levels after it in the batch (no nodes). */
+__device__ __forceinline__ bool kp_to_tasks(const kp_head *h) { return h->count && !h->wide; }
 
 static size_t kp_slot_boxes(uint32_t count, int N)
 {
@@ -183,8 +201,9 @@ __global__ void __launch_bounds__(KP_THREADS, 3)
 {
     __shared__ kp_stage st;
     kp_after_previous();   /* before reading the header */
-    /* a level of small nodes and leaves only: choose does it all */
-    if (h->big == 0) return;
+    /* a level of small nodes and leaves only: choose does it all; a level
+     * for the tasks: they do */
+    if (h->big == 0 || kp_to_tasks(h)) return;
     const uint32_t cells = h->cells;
     const int lane = threadIdx.x & 31, warp = threadIdx.x >> 5, e0 = 2 * warp;
     const uint64_t wbase = ((uint64_t)blockIdx.x * blockDim.x + threadIdx.x - lane) * KP_K;
@@ -457,6 +476,7 @@ __global__ void __launch_bounds__(KP_THREADS, 2)
                      uint32_t parts)
 {
     kp_after_previous();
+    if (kp_to_tasks(h)) return;
     uint32_t lo, hi, sum = 0;
     kp_chunk(h->count, blockIdx.x, parts, &lo, &hi);
     const uint32_t lane = threadIdx.x & 31;
@@ -509,6 +529,7 @@ __global__ void __launch_bounds__(KP_THREADS)
                     const uint64_t *keys, const uint32_t *node_of, uint64_t *cell_part, uint32_t parts)
 {
     kp_after_previous();
+    if (kp_to_tasks(h)) return;
     const uint32_t count = h->count, cells = h->cells;
     uint32_t lo, hi;
     kp_chunk(count, blockIdx.x, parts, &lo, &hi);
@@ -528,6 +549,7 @@ __global__ void __launch_bounds__(KP_THREADS)
                    const uint64_t *cell_part, uint64_t *S, uint32_t parts)
 {
     kp_after_previous();
+    if (kp_to_tasks(h)) return;
     const uint32_t cells = h->cells;
     uint32_t lo, hi;
     kp_chunk(cells, blockIdx.x, parts, &lo, &hi);
@@ -548,6 +570,7 @@ __global__ void __launch_bounds__(KP_THREADS)
                            uint32_t *nboxes, uint32_t *nnode_of)
 {
     kp_after_previous();
+    if (kp_to_tasks(h)) return;
     const uint32_t i = blockIdx.x * blockDim.x + threadIdx.x;
     L.count = h->count;
     L.cells = h->cells;
@@ -558,14 +581,24 @@ __global__ void __launch_bounds__(KP_THREADS)
         h[1].count = nh.count;
         h[1].cells = nh.cells;
         h[1].base = nh.base;
+        /* without tasks every node is wide (kp_wide): the level kernels go on */
+        if (!L.tasks) h[1].wide = 1;
     }
-    uint32_t big = 0;
-    if (i < L.count && kp_emit_node(L, nodes, dec, child, S, out, next, i, &big)) atomicOr(&h[1].fail, 1u);
+    uint32_t big = 0, wide = 0;
+    if (i < L.count && kp_emit_node(L, nodes, dec, child, S, out, next, i, &big, &wide)) atomicOr(&h[1].fail, 1u);
     /* one atomic a block: a thread's each met the others' on one address */
     big = kp_block_sum<uint32_t>(big);
     if (threadIdx.x == 0 && big) atomicAdd(&h[1].big, big);
+    if (L.tasks) {
+        wide = kp_block_sum<uint32_t>(wide);
+        if (threadIdx.x == 0 && wide) atomicAdd(&h[1].wide, wide);
+    }
     if (i < L.cells) kp_scatter_cell(i, keys, boxes, node_of, nodes, dec, child, S, nkeys, nboxes, nnode_of);
 }
+
+/* the tasks: their kernels and host side (kd_tasks.cuh, which uses the
+ * warp's decision above) */
+#include "kd_tasks.cuh"
 
 /* ---- the builder -------------------------------------------------------------------- */
 
@@ -623,6 +656,7 @@ struct kp_work {
     kp_head *heads;            /* level l (1-based) at heads[l] */
     uint32_t *node_part;       /* [parts] */
     uint64_t *cell_part;       /* [parts] */
+    kp_queue *queue;           /* the tasks' counters */
 };
 
 #define KP_HEADS (ESS_HIERARCHY_MAX_HEIGHT + KP_BATCH + 2)
@@ -642,7 +676,9 @@ static size_t kp_carve_work(void *base, uint64_t n, uint32_t parts, kp_work *w)
     if (w) w->node_part = (uint32_t *)(b + off);
     off += kd_align(sizeof(uint32_t) * parts);
     if (w) w->cell_part = (uint64_t *)(b + off);
-    return off + kd_align(sizeof(uint64_t) * parts);
+    off += kd_align(sizeof(uint64_t) * parts);
+    if (w) w->queue = (kp_queue *)(b + off);
+    return off + kd_align(sizeof(kp_queue));
 }
 
 /* A per-level array of at least need elements of size bytes, doubling. */
@@ -713,6 +749,10 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     memset(&L, 0, sizeof L);
     L.N = N;
     L.small = c->kd_small;
+    /* Tasks where the levels are many and narrow: deep trees of few
+     * cells (bench/RESULTS.md, eleventh session: shallow trees and wide
+     * volumes built slower with them) */
+    L.tasks = p->halt == ESS_HALT_DEEP && n <= KP_TASK_CELLS ? c->kd_tasks : 0u;
     L.deep = p->halt == ESS_HALT_DEEP;
     L.mls3 = (uint64_t)p->mls * p->mls * p->mls;
 
@@ -763,7 +803,8 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     root.parent = UINT32_MAX;
     root.depth = 1;
     root.halts = ess_kd_halts(L.root_vol, 1, L.deep, L.root_vol);
-    const kp_head root_head = {1u, (uint32_t)n, 0u, 0u, (uint32_t)kp_big(root, N, L.small), 0u};
+    const kp_head root_head = {1u, (uint32_t)n, 0u, 0u, (uint32_t)kp_big(root, N, L.small),
+                               (uint32_t)kp_wide(root, N, L.tasks)};
     ESS_CU(err, ess_cuda_copy(c, K->d_lvl[0], &root, sizeof root, cudaMemcpyHostToDevice), "cudaMemcpyAsync(cuda kd root)");
     ESS_CU(err, cudaMemsetAsync(W.heads, 0, sizeof(kp_head) * KP_HEADS, c->stream), "cudaMemsetAsync(cuda kd headers)");
     ESS_CU(err, ess_cuda_copy(c, &W.heads[1], &root_head, sizeof root_head, cudaMemcpyHostToDevice),
@@ -792,9 +833,19 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
      * children are small), and their reduces would return at once: the
      * batches after that launch none */
     bool big = true;
-    while (count) {
+    /* until a level goes to the tasks (kp_wide) */
+    bool wide = root_head.wide != 0;
+    while (count && wide) {
         if (level > ESS_HIERARCHY_MAX_HEIGHT)
             return ess_fail(err, ESS_E_INTERNAL, "cuda kd parallel: still %u nodes at level %d", count, level);
+        /* with tasks, no more levels than it takes to halve `cells` down
+         * to narrow nodes: a batch's levels past the switch to the tasks
+         * would still cost their launches */
+        if (L.tasks && N < KP_SMALL_SLOTS) {
+            int lv = 1;
+            while (lv < nlev && ((uint64_t)L.tasks << (lv - 1)) < cells) lv++;
+            nlev = lv;
+        }
         /* level level + k holds at most min(cells, count 2^k) nodes: every
          * node owns a cell, and cells only leave */
         uint32_t bound[KP_BATCH + 1];
@@ -809,6 +860,7 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
         ess_kd_choice *dec = (ess_kd_choice *)K->d_dec;
         uint32_t *child = (uint32_t *)K->d_child;
         ess_kd_box *slots = (ess_kd_box *)K->d_slots;
+        const int nb0 = nb, cc0 = cc, cn0 = cn;
         for (int k = 0; k < nlev; k++) {
             kp_head *h = &W.heads[level + k];
             const kp_node *nodes = (const kp_node *)K->d_lvl[nb];
@@ -840,6 +892,17 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
         ESS_CU(err, ess_cuda_copy(c, hh, &W.heads[level], sizeof hh, cudaMemcpyDeviceToHost),
                "cuda kd parallel levels %d..%d (%u nodes, %u cells at the first)", level, level + nlev - 1, count,
                cells);
+        /* a level inside the batch that went to the tasks: the batch ended
+         * there (its kernels and the later ones returned at once) */
+        int stop = nlev;
+        for (int k = 1; k < nlev && stop == nlev; k++)
+            if (hh[k].count && !hh[k].wide) stop = k;
+        if (stop < nlev) {
+            nlev = stop;
+            nb = nb0 ^ (stop & 1);
+            cc = cc0 ^ (stop & 1);
+            cn = cn0 ^ (stop & 1);
+        }
         for (int k = 0; k < nlev; k++) {
             const kp_head &a = hh[k], &b = hh[k + 1];
             if (b.fail || b.count > 2 * a.count || b.count > bound[k + 1] || b.cells > a.cells ||
@@ -852,6 +915,7 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
         count = hh[nlev].count;
         cells = hh[nlev].cells;
         big = hh[nlev].big != 0;
+        wide = hh[nlev].wide != 0;
         base = hh[nlev].base;
         level += nlev;
         /* a tree whose levels have begun to shrink ends soon: half a batch
@@ -859,25 +923,74 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
          * 256^3 ran 32 levels of kernels for its 26) */
         nlev = count < hh[0].count ? KP_BATCH / 2 : KP_BATCH;
     }
+    /* the rest as tasks: count nodes of level `level`, their cells in
+     * keys[cc] / boxes[cc] */
+    uint32_t tasks = 0, pool_cap = 0;
+    int keyed = 1;
+    if (count) {
+        st = kp_run_tasks(c, L, (const kp_node *)K->d_lvl[nb], count, cells, level, cc, base, W.queue, &pool_cap, err);
+        if (st) return st;
+    }
     ESS_CU(err, cudaEventRecord(K->ev[1], c->stream), "cudaEventRecord(cuda kd split)");
     ESS_CU(err, cudaEventSynchronize(K->ev[1]), "cuda kd parallel split");
+    if (count) {
+        st = kp_tasks_made(c, W.queue, count, pool_cap, level, &tasks, &keyed, err);
+        if (st) return st;
+        if ((uint64_t)base + tasks > out_nodes)
+            return ess_fail(err, ESS_E_INTERNAL, "cuda kd parallel: %u + %u nodes, room for %llu", base, tasks,
+                            (unsigned long long)out_nodes);
+    }
     K->slots_dirty = 0;
     /* the partition overwrote the sorted cells */
     K->n = 0;
     float f = 0.0f;
-    ESS_CU(err, cudaEventElapsedTime(&f, K->ev[0], K->ev[1]), "cudaEventElapsedTime(cuda kd split)");
-    ess_phases_add(ph, "split", (double)f);
+    if (count) {
+        /* the levels, the tasks, their numbering (kp_run_tasks' events) */
+        const char *names[3] = {"split", "tasks", "order"};
+        const int ev[4] = {0, 2, 3, 1};
+        for (int k = 0; k < 3; k++) {
+            ESS_CU(err, cudaEventElapsedTime(&f, K->ev[ev[k]], K->ev[ev[k + 1]]), "cudaEventElapsedTime(cuda kd %s)",
+                   names[k]);
+            ess_phases_add(ph, names[k], (double)f);
+        }
+    } else {
+        ESS_CU(err, cudaEventElapsedTime(&f, K->ev[0], K->ev[1]), "cudaEventElapsedTime(cuda kd split)");
+        ess_phases_add(ph, "split", (double)f);
+    }
 
     double t0 = ess_cuda_now_ms();
-    ess_node *host = (ess_node *)malloc(sizeof(ess_node) * (size_t)base);
-    if (!host) return ess_fail(err, ESS_E_NOMEM, "cuda kd: out of host memory for %u nodes", base);
-    cudaError_t e = ess_cuda_copy(c, host, K->d_out, sizeof(ess_node) * (size_t)base, cudaMemcpyDeviceToHost);
+    const uint32_t total = base + tasks;
+    ess_node *host = (ess_node *)malloc(sizeof(ess_node) * (size_t)(total ? total : 1));
+    if (!host) return ess_fail(err, ESS_E_NOMEM, "cuda kd: out of host memory for %u nodes", total);
+    /* the tasks' nodes came numbered unless a path outgrew its key */
+    cudaError_t e = ess_cuda_copy(c, host, K->d_out, sizeof(ess_node) * (size_t)(keyed ? total : base),
+                                  cudaMemcpyDeviceToHost);
     if (e != cudaSuccess) {
         free(host);
-        return ess_cuda_fail(err, e, "cudaMemcpyAsync(%u k-d nodes to the host)", base);
+        return ess_cuda_fail(err, e, "cudaMemcpyAsync(%u k-d nodes to the host)", total);
     }
     ess_phases_add(ph, "download", ess_cuda_now_ms() - t0);
+    if (!keyed) {
+        /* numbered here (kd_level.cuh) */
+        t0 = ess_cuda_now_ms();
+        ess_build_node *built = (ess_build_node *)malloc(sizeof(ess_build_node) * (size_t)tasks);
+        uint32_t *order = (uint32_t *)malloc(sizeof(uint32_t) * (size_t)tasks);
+        e = built && order ? ess_cuda_copy(c, built, K->d_built, sizeof(ess_build_node) * (size_t)tasks,
+                                           cudaMemcpyDeviceToHost)
+                           : cudaSuccess;
+        const int bad = !built || !order ? -1 : e != cudaSuccess ? -2 : kp_tail_layout(host, base, built, count, tasks, order);
+        free(built);
+        free(order);
+        if (bad) {
+            free(host);
+            if (bad == -1) return ess_fail(err, ESS_E_NOMEM, "cuda kd: out of host memory for %u nodes", tasks);
+            if (bad == -2) return ess_cuda_fail(err, e, "cudaMemcpyAsync(%u k-d task nodes to the host)", tasks);
+            return ess_fail(err, ESS_E_INTERNAL, "cuda kd parallel: the tasks' %u nodes below level %d are no forest",
+                            tasks, level);
+        }
+        ess_phases_add(ph, "numbering", ess_cuda_now_ms() - t0);
+    }
     tree->nodes = host;
-    tree->count = base;
+    tree->count = total;
     return ESS_OK;
 }

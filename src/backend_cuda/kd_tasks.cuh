@@ -367,6 +367,9 @@ __global__ void __launch_bounds__(KP_THREADS, 1)
         }
         id = __shfl_sync(KD_FULL, id, 0);
         if (id == UINT32_MAX) return;
+        /* lane 0's wait ordered before every lane's reads of the record
+         * and cells (a shuffle orders no memory; __syncwarp does) */
+        __syncwarp();
         const kp_task task = kp_task_load(&pool[id]);
         const kp_node n = kp_task_node(task, L);
         const int32_t dr = n.depth - depth0;

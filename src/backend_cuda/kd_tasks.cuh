@@ -145,8 +145,8 @@ __global__ void kp_queue_reset_kernel(kp_queue *q, uint32_t count)
 }
 
 /* The forest's roots: the level's nodes as pool records 0..count-1 in
- * their queues, and the counters; every sort key of the pool beyond them
- * the largest, so that the unused ids sort last. */
+ * their queues (after kp_queue_reset_kernel); every sort key of the pool
+ * the largest until its task is done, so that unused ids sort last. */
 __global__ void __launch_bounds__(KP_THREADS)
     kp_task_init_kernel(kp_level L, const kp_node *nodes, uint32_t count, uint32_t cap, kp_task *pool, kp_queue *q,
                         kp_slots_view v, uint64_t *skeys, uint32_t *svals, uint32_t epoch)
@@ -167,14 +167,13 @@ __global__ void __launch_bounds__(KP_THREADS)
     t.depth = nodes[j].depth;
     t.path = j;
     t.pad = 0;
-    /* the counters were set by kp_queue_reset_kernel */
     const uint32_t k = kp_enqueue(q, v, cap, pool, j, t, L);
     __threadfence();
     atomicExch(&v.ready[k], epoch);
 }
 
-/* Waits (thread `lead` of the caller) for ticket t's slot of queue qi, or
- * the end: the slot's pool id, or UINT32_MAX once every task is done. */
+/* Waits (one thread of a worker) for ticket t's slot of queue qi, or the
+ * end: the slot's pool id, or UINT32_MAX once every task is done. */
 __device__ __forceinline__ uint32_t kp_wait(const kp_queue *q, kp_slots_view v, uint32_t cap, int qi, uint32_t t,
                                             uint32_t epoch)
 {

@@ -1,13 +1,15 @@
 /* The parallel k-d builder's tasks (kd_parallel.cu has the levels above
- * them and includes this after the level kernels, whose warp decision,
- * kp_warp_choose, and slot union, kp_warp_slots, the tasks use too): the
- * persistent task kernel, the breadth-first numbering of its nodes by a
- * sort on the GPU, and the host side that enqueues them. The functions per
- * node are kd_level.cuh's, which tests/test_kd_level.cc runs on the host. */
+ * them, and includes this): the persistent task kernel, the breadth-first
+ * numbering of its nodes by a sort on the GPU, and the host side that
+ * enqueues them. The functions per node are kd_level.cuh's, which
+ * tests/test_kd_level.cc runs on the host; the warp's slot union and
+ * decision are kd_warp.cuh's, shared with choose. Expects KP_THREADS. */
 #ifndef ESSBENCH_CUDA_KD_TASKS_CUH
 #define ESSBENCH_CUDA_KD_TASKS_CUH
 
 #include <cub/device/device_radix_sort.cuh>
+
+#include "kd_warp.cuh"
 
 /* ---- the tasks ------------------------------------------------------------------
  * Below the first level whose nodes are all narrow (kp_wide: at most

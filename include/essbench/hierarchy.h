@@ -66,6 +66,43 @@ typedef struct ess_build_node {
 /* Node id of a builder's pool. */
 typedef const ess_build_node *(*ess_build_node_at)(const void *pool, uint32_t id);
 
+/* The breadth-first numbering of a forest of count nodes in a builder's
+ * pool, its roots pool ids 0..roots-1 in order: out[i] for i < count, as
+ * nodes base + i of a bigger tree (first_child and parent offset by base;
+ * a root's parent is left to the caller). order, count ids of scratch,
+ * ends as the pool id of each numbered node. Returns the nodes reached;
+ * *bad is set where a node's children would be numbered past count (the
+ * pool holds more than it said), or are not pool ids below ids past the
+ * roots (ids: UINT32_MAX where the accessor takes any). */
+static inline uint32_t ess_forest_layout(const void *pool, ess_build_node_at at, uint32_t roots, uint32_t count,
+                                         uint32_t ids, uint32_t base, ess_node *out, uint32_t *order, int *bad)
+{
+    *bad = roots > count;
+    if (*bad) return 0;
+    for (uint32_t k = 0; k < roots; k++) order[k] = k;
+    uint32_t next = roots;
+    for (uint32_t i = 0; i < next; i++) {
+        const ess_build_node *t = at(pool, order[i]);
+        for (int a = 0; a < 3; a++) {
+            out[i].lo[a] = t->lo[a];
+            out[i].hi[a] = t->hi[a];
+        }
+        out[i].first_child = 0;
+        if (!t->child) continue;
+        if (t->child < roots || t->child >= ids - 1 || next + 2 > count) {
+            *bad = 1;
+            return next;
+        }
+        out[i].first_child = base + next;
+        for (uint32_t k = 0; k < 2; k++) {
+            order[next + k] = t->child + k;
+            out[next + k].parent = base + i;
+        }
+        next += 2;
+    }
+    return next;
+}
+
 /* The numbering every builder outputs: breadth first, root 0, nodes in
  * index order, each split node's two children appended adjacently, so that
  * the same tree is the same array whichever builder or backend made it.
@@ -81,34 +118,14 @@ static inline ess_status ess_hierarchy_layout(const void *pool, ess_build_node_a
         free(id);
         return ess_fail(err, ESS_E_NOMEM, "%s: out of memory for %u nodes", who, count);
     }
-    id[0] = 0;
     out[0].parent = UINT32_MAX;
-    uint32_t next = count ? 1 : 0;
-    int more = 0; /* children beyond count: the pool holds more than it said */
-    for (uint32_t i = 0; i < next && !more; i++) {
-        const ess_build_node *t = at(pool, id[i]);
-        for (int a = 0; a < 3; a++) {
-            out[i].lo[a] = t->lo[a];
-            out[i].hi[a] = t->hi[a];
-        }
-        out[i].first_child = 0;
-        if (!t->child) continue;
-        if (next + 2 > count) {
-            more = 1;
-            break;
-        }
-        out[i].first_child = next;
-        for (uint32_t k = 0; k < 2; k++) {
-            id[next + k] = t->child + k;
-            out[next + k].parent = i;
-        }
-        next += 2;
-    }
+    int bad = 0;
+    const uint32_t reached = count ? ess_forest_layout(pool, at, 1, count, UINT32_MAX, 0, out, id, &bad) : 0;
     free(id);
-    if (more || next != count) {
+    if (bad || reached != count) {
         free(out);
-        return ess_fail(err, ESS_E_INTERNAL, "%s: %u nodes built, %s%u reachable", who, count, more ? "more than " : "",
-                        next);
+        return ess_fail(err, ESS_E_INTERNAL, "%s: %u nodes built, %s%u reachable", who, count, bad ? "more than " : "",
+                        reached);
     }
     tree->nodes = out;
     tree->count = count;

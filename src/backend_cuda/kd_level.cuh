@@ -379,38 +379,25 @@ KD_HD void kp_task_children(const kp_node &n, uint64_t path, const ess_kd_choice
     }
 }
 
+/* The tasks' pool as ess_forest_layout reads it. */
+static inline const ess_build_node *kp_pool_at(const void *pool, uint32_t id)
+{
+    return (const ess_build_node *)pool + id;
+}
+
 /* The whole tree (host): top[0, base) from the level kernels, numbered
  * already, then the tasks' forest breadth first from its roots (pool ids
  * 0..roots-1, the level's nodes base.. in order; pool[k].child the pool id
- * of k's first child, 0 for a leaf): the numbering of
- * ess_hierarchy_layout, since a level below the roots holds exactly the
+ * of k's first child, 0 for a leaf) by ess_forest_layout, the loop of
+ * ess_hierarchy_layout: a level below the roots holds exactly the
  * children of the level above, in order. tree has room for base + count
  * nodes, order for count ids. Returns 0, or 1 where the pool is not a
  * forest of count nodes reachable from the roots. */
 static inline int kp_tail_layout(ess_node *tree, uint32_t base, const ess_build_node *pool, uint32_t roots,
                                  uint32_t count, uint32_t *order)
 {
-    if (roots > count) return 1;
-    for (uint32_t k = 0; k < roots; k++) order[k] = k;
-    uint32_t next = roots;
-    for (uint32_t i = 0; i < next; i++) {
-        const ess_build_node &p = pool[order[i]];
-        ess_node &o = tree[base + i];
-        for (int a = 0; a < 3; a++) {
-            o.lo[a] = p.lo[a];
-            o.hi[a] = p.hi[a];
-        }
-        o.first_child = 0;
-        if (!p.child) continue;
-        if (p.child < roots || p.child >= count - 1 || next + 2 > count) return 1;
-        o.first_child = base + next;
-        for (uint32_t s = 0; s < 2; s++) {
-            order[next + s] = p.child + s;
-            tree[base + next + s].parent = base + i;
-        }
-        next += 2;
-    }
-    if (next != count) return 1;
+    int bad = 0;
+    if (ess_forest_layout(pool, kp_pool_at, roots, count, count, base, tree + base, order, &bad) != count || bad) return 1;
     /* the roots' parents: the top's nodes that point at them */
     for (uint32_t i = 0; i < base; i++)
         if (tree[i].first_child >= base)

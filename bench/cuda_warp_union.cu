@@ -15,6 +15,19 @@
 #include <vector>
 #define REPS 64
 __device__ int sink; /* keeps the results live */
+/* A warp's result: acc kept live, the warp's cycles into out (lane 0). */
+__device__ __forceinline__ void report(int acc, long long cycles, long long *out) {
+    if (acc == 0x12345)
+        sink = acc;
+    if ((threadIdx.x & 31) == 0)
+        out[blockIdx.x * 8 + (threadIdx.x >> 5)] = cycles;
+}
+__device__ __forceinline__ int sum96(const int *v) {
+    int acc = 0;
+    for (int k = 0; k < 96; k++)
+        acc += v[k];
+    return acc;
+}
 // A: kd_warp.cuh's kp_warp_slots, 90 warp reductions, REPS times
 __global__ void __launch_bounds__(256, 1) kA(long long *out, int seed) {
     ess_kd_box s[15];
@@ -36,10 +49,7 @@ __global__ void __launch_bounds__(256, 1) kA(long long *out, int seed) {
     for (int t = 0; t < 15; t++)
         for (int a = 0; a < 3; a++)
             acc += s[t].lo[a] ^ s[t].hi[a];
-    if (acc == 0x12345)
-        sink = acc;
-    if (lane == 0)
-        out[blockIdx.x * 8 + (threadIdx.x >> 5)] = t1 - t0;
+    report(acc, t1 - t0, out);
 }
 // transposed butterfly on 96 mins (hi stored negated), then all-gather
 template <int N, int O> __device__ __forceinline__ void tstep(int *v, unsigned lane) {
@@ -84,13 +94,7 @@ __global__ void __launch_bounds__(256, 1) kB(long long *out, int seed) {
             v[k] += (int)(lane & r & k);
     }
     long long t1 = clock64();
-    int acc = 0;
-    for (int k = 0; k < 96; k++)
-        acc += v[k];
-    if (acc == 0x12345)
-        sink = acc;
-    if (lane == 0)
-        out[blockIdx.x * 8 + (threadIdx.x >> 5)] = t1 - t0;
+    report(sum96(v), t1 - t0, out);
 }
 // shared-memory atomics: ACT active lanes each with one cell folding into 3 axes x 6 coords
 template <int ACT> __global__ void __launch_bounds__(256, 1) kC(long long *out, int seed) {
@@ -130,13 +134,7 @@ template <int ACT> __global__ void __launch_bounds__(256, 1) kC(long long *out, 
         __syncwarp();
     }
     long long t1 = clock64();
-    int acc = 0;
-    for (int k = 0; k < 96; k++)
-        acc += v[k];
-    if (acc == 0x12345)
-        sink = acc;
-    if (lane == 0)
-        out[blockIdx.x * 8 + (threadIdx.x >> 5)] = t1 - t0;
+    report(sum96(v), t1 - t0, out);
 }
 // latencies: dependent __ldcg chain, atomicAdd round trips, __threadfence
 __global__ void kL(unsigned *buf, long long *out) {

@@ -17,6 +17,7 @@
 
 #include "essbench/backend.h"
 #include "essbench/classify.h"
+#include "essbench/kd_rule.h"
 
 /* Pinned staging for the upload: two buffers of this size, so that the host
  * copy of one slab overlaps the device copy of the previous. */
@@ -87,6 +88,7 @@ typedef struct ess_cuda_kd {
     uint32_t *boxes[2];
     int cur;
     uint64_t n;                /* non-empty cells of the last cells pass */
+    ess_kd_box root;           /* the union of their boxes (the cells kernel's; ess_cuda_kd_root) */
     int32_t ncell[3];          /* cells per axis */
     void *d_small;             /* counters, a union box, a readback block */
     void *h_small;             /* pinned host side of the readbacks */
@@ -309,7 +311,8 @@ ess_status ess_cuda_classify_maskbits(ess_cuda_ctx *c, uint32_t *d_bits, ess_err
 ess_status ess_cuda_kd_build(ess_cuda_ctx *c, const ess_build_params *p, int builder, ess_hierarchy *tree,
                              ess_phases *ph, ess_error *err);
 ess_status ess_cuda_kd_cells(ess_cuda_ctx *c, ess_phases *ph, ess_error *err);
-/* The union of all cell boxes (the root's tight box); needs n > 0. */
+/* The union of all cell boxes (the root's tight box), as the last cells
+ * pass read it back with its count: no launch; needs n > 0. */
 ess_status ess_cuda_kd_root(ess_cuda_ctx *c, int32_t lo[3], int32_t hi[3], ess_error *err);
 ess_status ess_cuda_kd_binned(ess_cuda_ctx *c, const ess_build_params *p, ess_hierarchy *tree, ess_phases *ph,
                               ess_error *err);

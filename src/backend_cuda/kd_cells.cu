@@ -103,7 +103,7 @@ KD_HD unsigned kc_cells_of_word(const uint32_t *bits, uint32_t wpr, int32_t dy, 
 
 __global__ void __launch_bounds__(KC_THREADS)
     kd_cells_kernel(const uint32_t *bits, uint32_t wpr, int32_t dy, int32_t dz, int32_t ncx, int32_t ncy,
-                    uint64_t items, uint64_t *keys, uint32_t *boxes, unsigned long long *count)
+                    uint64_t items, uint64_t *keys, uint32_t *boxes, kd_small *out)
 {
     const uint64_t t = (uint64_t)blockIdx.x * blockDim.x + threadIdx.x;
     const int lane = threadIdx.x & 31;
@@ -122,33 +122,35 @@ __global__ void __launch_bounds__(KC_THREADS)
     }
     const int total = __shfl_sync(KD_FULL, incl, 31);
     unsigned long long base = 0;
-    if (lane == 31 && total) base = atomicAdd(count, (unsigned long long)total);
+    if (lane == 31 && total) base = atomicAdd(&out->count, (unsigned long long)total);
     base = __shfl_sync(KD_FULL, base, 31) + (unsigned long long)(incl - mine);
+    ess_kd_box u;
+    ess_kd_box_clear(&u);
 #pragma unroll
     for (int k = 0; k < 4; k++)
         if ((found >> k) & 1u) {
             keys[base] = kd_morton((int32_t)(4u * w) + k, cy, cz);
             boxes[base] = box[k];
             base++;
+            const int32_t c[3] = {(int32_t)(4u * w) + k, cy, cz};
+            ess_kd_box b;
+            kd_cell_box(c, box[k], &b);
+            ess_kd_box_union(&u, &b);
         }
+    /* the root's box, the union of every cell's: one atomic union per
+     * warp that found any */
+    if (total) {
+        kd_warp_union(u);
+        if (lane == 0) kd_atomic_union(&out->box, u);
+    }
 }
 
-/* The union of all cell boxes: per thread, then per warp, then one atomic
- * union per warp. */
-__global__ void __launch_bounds__(KC_THREADS)
-    kd_root_kernel(const uint64_t *keys, const uint32_t *boxes, uint64_t n, ess_kd_box *out)
+/* The cells pass's count and union box, before its kernel. */
+__global__ void kd_cells_reset_kernel(kd_small *s)
 {
-    ess_kd_box acc;
-    ess_kd_box_clear(&acc);
-    for (uint64_t i = (uint64_t)blockIdx.x * blockDim.x + threadIdx.x; i < n; i += (uint64_t)gridDim.x * blockDim.x) {
-        int32_t c[3];
-        kd_cell_of(keys[i], c);
-        ess_kd_box b;
-        kd_cell_box(c, boxes[i], &b);
-        ess_kd_box_union(&acc, &b);
-    }
-    kd_warp_union(acc);
-    if ((threadIdx.x & 31) == 0 && !ess_kd_box_empty(&acc)) kd_atomic_union(out, acc);
+    if (threadIdx.x) return;
+    s->count = 0;
+    ess_kd_box_clear(&s->box);
 }
 
 /* ---- memory ------------------------------------------------------------------ */
@@ -255,13 +257,15 @@ ess_status ess_cuda_kd_cells(ess_cuda_ctx *c, ess_phases *ph, ess_error *err)
     ESS_CU(err, cudaEventRecord(K->ev[1], c->stream), "cudaEventRecord(cuda kd classify)");
 
     /* cells: boxes and append, the count, the sort */
-    ESS_CU(err, cudaMemsetAsync(&ds->count, 0, sizeof ds->count, c->stream), "cudaMemsetAsync(cuda kd cell count)");
+    kd_cells_reset_kernel<<<1, 32, 0, c->stream>>>(ds);
+    ESS_CU_LAUNCH(err, "cuda kd cells reset kernel");
     kd_cells_kernel<<<blocks, KC_THREADS, 0, c->stream>>>(c->d_maskbits, wpr, c->dims[1], c->dims[2], K->ncell[0],
-                                                          K->ncell[1], items, K->keys[0], K->boxes[0], &ds->count);
+                                                          K->ncell[1], items, K->keys[0], K->boxes[0], ds);
     ESS_CU_LAUNCH(err, "cuda kd cells kernel");
-    ESS_CU(err, ess_cuda_copy(c, &hs->count, &ds->count, sizeof hs->count, cudaMemcpyDeviceToHost),
-           "cuda kd classify and cells kernels");
+    /* the count and the root's box in one readback (ess_cuda_kd_root) */
+    ESS_CU(err, ess_cuda_copy(c, hs, ds, sizeof *hs, cudaMemcpyDeviceToHost), "cuda kd classify and cells kernels");
     const uint64_t n = hs->count;
+    K->root = hs->box;
     if (n > ncells) return ess_fail(err, ESS_E_INTERNAL, "cuda kd: %llu non-empty cells of %llu", (unsigned long long)n,
                                     (unsigned long long)ncells);
     if (n > (1ull << 31))
@@ -291,17 +295,9 @@ ess_status ess_cuda_kd_root(ess_cuda_ctx *c, int32_t lo[3], int32_t hi[3], ess_e
 {
     ess_cuda_kd *K = &c->kd;
     if (!K->n) return ess_fail(err, ESS_E_INTERNAL, "cuda kd: the root of no cells");
-    kd_small *ds = (kd_small *)K->d_small, *hs = (kd_small *)K->h_small;
-    kd_clear_kernel<<<1, 32, 0, c->stream>>>(&ds->box, 1);
-    ESS_CU_LAUNCH(err, "cuda kd clear kernel (root box)");
-    unsigned blocks = kd_blocks(K->n, KC_THREADS);
-    if (blocks > 1024) blocks = 1024;
-    kd_root_kernel<<<blocks, KC_THREADS, 0, c->stream>>>(K->keys[K->cur], K->boxes[K->cur], K->n, &ds->box);
-    ESS_CU_LAUNCH(err, "cuda kd root kernel");
-    ESS_CU(err, ess_cuda_copy(c, &hs->box, &ds->box, sizeof hs->box, cudaMemcpyDeviceToHost), "cuda kd root kernel");
     for (int a = 0; a < 3; a++) {
-        lo[a] = hs->box.lo[a];
-        hi[a] = hs->box.hi[a];
+        lo[a] = K->root.lo[a];
+        hi[a] = K->root.hi[a];
         if (lo[a] < 0 || hi[a] > c->dims[a] || lo[a] >= hi[a])
             return ess_fail(err, ESS_E_INTERNAL, "cuda kd: root box [%d,%d) on axis %d of %d", lo[a], hi[a], a, c->dims[a]);
     }

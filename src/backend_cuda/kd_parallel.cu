@@ -626,6 +626,19 @@ static ess_status kp_level_arrays(ess_cuda_ctx *c, uint32_t cap, int N, int cur,
     return ESS_OK;
 }
 
+/* The root's record, and where the level kernels run (heads non-null)
+ * their headers: all zero but the root level's (heads[1]). */
+__global__ void kp_root_kernel(kp_node root, kp_node *rec, kp_head root_head, kp_head *heads)
+{
+    if (threadIdx.x == 0) *rec = root;
+    if (!heads) return;
+    for (uint32_t k = threadIdx.x; k < KP_HEADS; k += blockDim.x) {
+        kp_head h;
+        memset(&h, 0, sizeof h);
+        heads[k] = k == 1 ? root_head : h;
+    }
+}
+
 ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_hierarchy *tree, ess_phases *ph,
                                 ess_error *err)
 {
@@ -692,20 +705,24 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     root.halts = ess_kd_halts(L.root_vol, 1, L.deep, L.root_vol);
     const kp_head root_head = {1u, (uint32_t)n, 0u, 0u, (uint32_t)kp_big(root, N, L.small),
                                (uint32_t)kp_wide(root, N, L.tasks)};
-    ESS_CU(err, ess_cuda_copy(c, K->d_lvl[0], &root, sizeof root, cudaMemcpyHostToDevice), "cudaMemcpyAsync(cuda kd root)");
-    ESS_CU(err, cudaMemsetAsync(W.heads, 0, sizeof(kp_head) * KP_HEADS, c->stream), "cudaMemsetAsync(cuda kd headers)");
-    ESS_CU(err, ess_cuda_copy(c, &W.heads[1], &root_head, sizeof root_head, cudaMemcpyHostToDevice),
-           "cudaMemcpyAsync(cuda kd root's header)");
-    ESS_CU(err, cudaMemsetAsync(W.node_of[0], 0, sizeof(uint32_t) * (size_t)n, c->stream),
-           "cudaMemsetAsync(cuda kd root's cells)");
-
-    if (K->d_slots && K->slots_dirty) {
-        const uint64_t all = K->slots_cap / sizeof(ess_kd_box);
-        kd_clear_kernel<<<kd_blocks(all, KP_THREADS), KP_THREADS, 0, c->stream>>>((ess_kd_box *)K->d_slots, all);
-        ESS_CU_LAUNCH(err, "cuda kd clear kernel (slots)");
+    /* the root's record and the headers by a launch, not by copies (each
+     * a host round trip, ess_cuda_copy); the level kernels' state only
+     * where they run */
+    bool wide = root_head.wide != 0;
+    const bool levels = wide;
+    kp_root_kernel<<<1, 32, 0, c->stream>>>(root, (kp_node *)K->d_lvl[0], root_head, wide ? W.heads : NULL);
+    ESS_CU_LAUNCH(err, "cuda kd root record kernel");
+    if (wide) {
+        ESS_CU(err, cudaMemsetAsync(W.node_of[0], 0, sizeof(uint32_t) * (size_t)n, c->stream),
+               "cudaMemsetAsync(cuda kd root's cells)");
+        if (K->d_slots && K->slots_dirty) {
+            const uint64_t all = K->slots_cap / sizeof(ess_kd_box);
+            kd_clear_kernel<<<kd_blocks(all, KP_THREADS), KP_THREADS, 0, c->stream>>>((ess_kd_box *)K->d_slots, all);
+            ESS_CU_LAUNCH(err, "cuda kd clear kernel (slots)");
+        }
+        /* from here until the last level's choose, slots may hold boxes */
+        K->slots_dirty = 1;
     }
-    /* from here until the last level's choose, slots may hold boxes */
-    K->slots_dirty = 1;
     st = kp_pdl(c, err);
     if (st) return st;
     const bool pdl = c->kd_pdl == 1;
@@ -721,7 +738,6 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
      * batches after that launch none */
     bool big = true;
     /* until a level goes to the tasks (kp_wide) */
-    bool wide = root_head.wide != 0;
     while (count && wide) {
         if (level > ESS_HIERARCHY_MAX_HEIGHT)
             return ess_fail(err, ESS_E_INTERNAL, "cuda kd parallel: still %u nodes at level %d", count, level);
@@ -827,7 +843,7 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
             return ess_fail(err, ESS_E_INTERNAL, "cuda kd parallel: %u + %u nodes, room for %llu", base, tasks,
                             (unsigned long long)out_nodes);
     }
-    K->slots_dirty = 0;
+    if (levels) K->slots_dirty = 0;   /* (where no level ran, as clean or dirty as before) */
     /* the partition overwrote the sorted cells */
     K->n = 0;
     float f = 0.0f;

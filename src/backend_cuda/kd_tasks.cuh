@@ -300,19 +300,24 @@ __device__ __forceinline__ void kp_warp_fold(const kp_node &n, uint64_t (&ck)[U]
 #pragma unroll
         for (int t = 0; t < KP_SMALL_SLOTS; t++) ess_kd_box_clear(&acc[a][t]);
     const uint32_t any = kp_warp_or(mine);
+    if (any <= 1u) {
+        /* at most a cell a lane (most nodes of a chain): no turns */
+        if (mine & 1u) kp_fold_cell(&n, ck[0], cb[0], acc);
+    } else {
 #pragma unroll 1
-    for (int r = 0; r < U; r++) {
-        if ((any >> r) != 0u && (mine & 1u)) kp_fold_cell(&n, ck[0], cb[0], acc);
-        const uint64_t k0 = ck[0];
-        const uint32_t b0 = cb[0];
+        for (int r = 0; r < U; r++) {
+            if ((any >> r) != 0u && (mine & 1u)) kp_fold_cell(&n, ck[0], cb[0], acc);
+            const uint64_t k0 = ck[0];
+            const uint32_t b0 = cb[0];
 #pragma unroll
-        for (int u = 0; u + 1 < U; u++) {
-            ck[u] = ck[u + 1];
-            cb[u] = cb[u + 1];
+            for (int u = 0; u + 1 < U; u++) {
+                ck[u] = ck[u + 1];
+                cb[u] = cb[u + 1];
+            }
+            ck[U - 1] = k0;
+            cb[U - 1] = b0;
+            mine = mine >> 1 | (mine & 1u) << (U - 1);
         }
-        ck[U - 1] = k0;
-        cb[U - 1] = b0;
-        mine = mine >> 1 | (mine & 1u) << (U - 1);
     }
 #pragma unroll
     for (int a = 0; a < 3; a++)

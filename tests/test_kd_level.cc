@@ -107,8 +107,8 @@ struct level_stats {
 };
 
 /* A small node's slots from 32 lanes' shares of its cells (lane l: cells
- * l, l + 32, ...), united as the warp unites them, equal those of one
- * thread walking them all. */
+ * l, l + 32, ..., KP_AHEAD at a time), united as the warp unites them,
+ * equal those of one thread walking them all, one at a time. */
 static void check_lane_shares(const kp_node &m, const cells &C)
 {
     ess_kd_box whole[3 * KP_SMALL_SLOTS], united[3 * KP_SMALL_SLOTS];
@@ -116,7 +116,8 @@ static void check_lane_shares(const kp_node &m, const cells &C)
     for (auto &b : united) ess_kd_box_clear(&b);
     for (uint32_t lane = 0; lane < 32; lane++) {
         ess_kd_box share[3 * KP_SMALL_SLOTS];
-        kp_small_slots(&m, C.keys.data(), C.boxes.data(), lane, 32, share);
+        /* as choose loads them: KP_AHEAD at a time */
+        kp_small_slots_of<KP_AHEAD>(&m, kp_cells{C.keys.data(), C.boxes.data()}, lane, 32, share);
         for (int t = 0; t < 3 * KP_SMALL_SLOTS; t++) ess_kd_box_union(&united[t], &share[t]);
     }
     for (int t = 0; t < 3 * KP_SMALL_SLOTS; t++)
@@ -590,11 +591,78 @@ static void test_chunks_tile_the_items(void **state)
     }
 }
 
+/* kp_bounds_of's boundaries give ess_kd_slot's slot for every cell of a
+ * node's rasters and past them, at every bin count the small path takes,
+ * with and without a middle cut, on small and huge boxes. */
+static void test_slot_bounds_match_the_rule(void **state)
+{
+    (void)state;
+    std::mt19937_64 rng(11);
+    uint64_t checked = 0, cut = 0;
+    for (int rep = 0; rep < 20000; rep++) {
+        const int32_t span = rep % 4 == 0 ? (1 << 21) : rep % 4 == 1 ? 4096 : 80;
+        int32_t lo[3], hi[3];
+        for (int a = 0; a < 3; a++) {
+            lo[a] = (int32_t)(rng() % (uint64_t)span);
+            hi[a] = lo[a] + 1 + (int32_t)(rng() % (uint64_t)span);
+        }
+        const int bins = 1 + (int)(rng() % (KP_SMALL_SLOTS - 1));
+        const uint64_t m = rng() % 3 == 0 ? 0 : 1 + rng() % 64;
+        const ess_kd_plan plan = ess_kd_plan_of(lo, hi, bins, m * m * m);
+        cut += plan.cut_axis >= 0;
+        const kp_bounds bd = kp_bounds_of(&plan);
+        for (int a = 0; a < 3; a++) {
+            const ess_kd_raster r = plan.r[a];
+            /* every cell of a small raster, else its ends and random ones */
+            const int32_t first = r.k0 - 3, last = r.k0 + r.n + 3;
+            for (int32_t k = 0; k < 64 || (last - first < 4096 && first + k <= last); k++) {
+                const int32_t c = last - first < 4096 ? first + k
+                                  : k < 8             ? first + k
+                                  : k < 16            ? last - (k - 8)
+                                                      : first + (int32_t)(rng() % (uint64_t)(last - first + 1));
+                if (c > last) break;
+                assert_int_equal(kp_slot(bd, a, c), ess_kd_slot(&plan, a, c));
+                checked++;
+            }
+        }
+    }
+    assert_true(cut > 1000);
+    printf("slot bounds: %llu cells checked, %llu plans with a cut\n", (unsigned long long)checked,
+           (unsigned long long)cut);
+}
+
+/* kd_cell_of and kd_cell_axis give back the cell of its Morton code on both
+ * sides of the 32-bit path's limit (codes below 2^30). */
+static void test_cell_decode_both_widths(void **state)
+{
+    (void)state;
+    std::mt19937_64 rng(13);
+    uint64_t narrow = 0;
+    for (int rep = 0; rep < 200000; rep++) {
+        int32_t want[3];
+        const uint32_t most = rep % 2 ? (1u << 10) : (1u << 21);
+        for (int a = 0; a < 3; a++) want[a] = (int32_t)(rng() % most);
+        if (rep < 8)
+            for (int a = 0; a < 3; a++) want[a] = (rep >> a & 1) ? 1023 + (rep >> 2) : 0;   /* around 2^30 */
+        const uint64_t key = kd_morton(want[0], want[1], want[2]);
+        narrow += (key >> 30) == 0;
+        int32_t got[3];
+        kd_cell_of(key, got);
+        for (int a = 0; a < 3; a++) {
+            assert_int_equal(got[a], want[a]);
+            assert_int_equal(kd_cell_axis(key, a), want[a]);
+        }
+    }
+    assert_true(narrow > 90000 && narrow < 110000);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_level_loop_matches_recursion),
         cmocka_unit_test(test_chunks_tile_the_items),
+        cmocka_unit_test(test_slot_bounds_match_the_rule),
+        cmocka_unit_test(test_cell_decode_both_widths),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -113,6 +113,7 @@ typedef struct ess_cuda_kd {
     size_t built_cap;
     uint32_t task_epoch;       /* the last build's mark of a ready record */
     unsigned task_blocks;      /* the task kernel's grid: what the device holds at once */
+    uint32_t task_cache;       /* cells: the task kernel's block caches (kd_tasks.cuh) */
     /* kd_binned.cu: one node's slots */
     void *d_node_slots;
     /* hybrid.cu: the grid's flags */

@@ -81,8 +81,49 @@ struct kp_cells {
     }
 };
 
-/* One cell into a small node's slot boxes acc[a][t]. */
-KD_HD void kp_fold_cell(const kp_node *n, uint64_t key, uint32_t packed, ess_kd_box (&acc)[3][KP_SMALL_SLOTS])
+/* A small node's slot boundaries (bins <= 4): ess_kd_slot(plan, a, c) is
+ * the number of t[a][k] <= c. A slot is a bin (nondecreasing in c: bin b
+ * starts at candidate plane b's cell, ess_kd_candidate) plus one past the
+ * middle cut, so at most bins - 1 + 1 boundaries an axis; the others are
+ * INT32_MAX. The fold compares a cell with them instead of dividing by the
+ * raster for each of its axes (ess_kd_bin), which was most of a fold's
+ * integer work; test_kd_level checks them against ess_kd_slot. */
+typedef struct kp_bounds {
+    int32_t t[3][KP_SMALL_SLOTS - 1];
+} kp_bounds;
+
+KD_HD kp_bounds kp_bounds_of(const ess_kd_plan *p)
+{
+    kp_bounds bd;
+ESS_UNROLL
+    for (int a = 0; a < 3; a++) {
+        const ess_kd_raster r = p->r[a];
+        /* boundary k: bin k + 1's first cell for k < bins - 1, where bin(c)
+         * >= b iff the raster column c - k0 + 1 (clamped to 0..n) is at
+         * least floor(b (n + 1) / bins); then the cut's. Every index fixed
+         * at compile time, so in registers. */
+ESS_UNROLL
+        for (int k = 0; k < KP_SMALL_SLOTS - 1; k++) {
+            /* (n < 2^22: no overflow at 4 bins) */
+            const int32_t m = (int32_t)((uint32_t)(k + 1) * (uint32_t)(r.n + 1) / (uint32_t)p->bins);
+            bd.t[a][k] = k < p->bins - 1 ? (m <= 0 ? INT32_MIN : r.k0 - 1 + m)
+                         : k == p->bins - 1 && a == p->cut_axis ? p->cut_cell
+                                                                 : INT32_MAX;
+        }
+    }
+    return bd;
+}
+
+KD_HD int kp_slot(const kp_bounds &bd, int a, int32_t c)
+{
+    int s = 0;
+ESS_UNROLL
+    for (int k = 0; k < KP_SMALL_SLOTS - 1; k++) s += c >= bd.t[a][k];
+    return s;
+}
+
+/* One cell into a small node's slot boxes acc[a][t] (bd: kp_bounds_of its plan). */
+KD_HD void kp_fold_cell(const kp_bounds &bd, uint64_t key, uint32_t packed, ess_kd_box (&acc)[3][KP_SMALL_SLOTS])
 {
     int32_t c[3];
     kd_cell_of(key, c);
@@ -90,17 +131,19 @@ KD_HD void kp_fold_cell(const kp_node *n, uint64_t key, uint32_t packed, ess_kd_
     kd_cell_box(c, packed, &b);
 ESS_UNROLL
     for (int a = 0; a < 3; a++) {
-        const int sl = ess_kd_slot(&n->plan, a, c[a]);
+        const int sl = kp_slot(bd, a, c[a]);
 ESS_UNROLL
         for (int t = 0; t < KP_SMALL_SLOTS; t++)
             if (t == sl) ess_kd_box_union(&acc[a][t], &b);
     }
 }
 
-/* The tasks load KP_AHEAD cells before they fold any, so that a lane has
- * that many loads in flight: one at a time, a task's warp waited a memory
- * latency per cell (bench/RESULTS.md, eleventh session). choose loads one
- * at a time (AHEAD 1): its register budget has no room for more. */
+/* The tasks and choose's small nodes load KP_AHEAD cells before they fold
+ * any, so that a lane has that many loads in flight: one at a time, a
+ * task's warp waited a memory latency per cell (bench/RESULTS.md, eleventh
+ * session). In choose that costs a few spilled registers (ptxas: 40 bytes)
+ * since the fold divides no more (kp_bounds); before, its budget had no
+ * room for more than one. */
 #define KP_AHEAD 4
 
 template <int AHEAD, class CELL>
@@ -111,6 +154,7 @@ ESS_UNROLL
     for (int a = 0; a < 3; a++)
 ESS_UNROLL
         for (int t = 0; t < KP_SMALL_SLOTS; t++) ess_kd_box_clear(&acc[a][t]);
+    const kp_bounds bd = kp_bounds_of(&n->plan);
     const uint32_t e = n->seg_begin + n->seg_count;
     uint32_t i = n->seg_begin + first;
     for (; AHEAD > 1 && i + (AHEAD - 1) * step < e; i += AHEAD * step) {
@@ -119,13 +163,13 @@ ESS_UNROLL
 ESS_UNROLL
         for (int u = 0; u < AHEAD; u++) cell(i + (uint32_t)u * step, key[u], packed[u]);
 ESS_UNROLL
-        for (int u = 0; u < AHEAD; u++) kp_fold_cell(n, key[u], packed[u], acc);
+        for (int u = 0; u < AHEAD; u++) kp_fold_cell(bd, key[u], packed[u], acc);
     }
     for (; i < e; i += step) {
         uint64_t key;
         uint32_t packed;
         cell(i, key, packed);
-        kp_fold_cell(n, key, packed, acc);
+        kp_fold_cell(bd, key, packed, acc);
     }
 ESS_UNROLL
     for (int a = 0; a < 3; a++)

@@ -200,7 +200,7 @@ __device__ __forceinline__ void kp_fold(kp_stage *st, int e0, bool staged, ess_k
     kd_atomic_union(kp_slots_of(slots, j, N) + a * ESS_KD_MAX_SLOTS + s, b);
 }
 
-__global__ void __launch_bounds__(KP_THREADS, 3)
+__global__ void __launch_bounds__(KP_THREADS, 2)
     kp_reduce_kernel(const uint64_t *keys, const uint32_t *boxes, const uint32_t *node_of, const kp_head *h,
                      const kp_node *nodes, ess_kd_box *slots, int N, uint32_t small)
 {
@@ -228,26 +228,40 @@ __global__ void __launch_bounds__(KP_THREADS, 3)
     ess_kd_box acc[3];
     uint32_t cj = KP_NONE;             /* the node whose plan is loaded */
     ess_kd_plan plan;
+    kp_bounds bd;                      /* its slot boundaries, at up to 4 bins */
     int halts = 1;
+    /* the lane's cells, all loads in flight at once (one cell after the
+     * other, a lane waited a memory latency a cell) */
+    uint32_t nj[KP_K], bx[KP_K];
+    uint64_t ky[KP_K];
+#pragma unroll
+    for (int k = 0; k < KP_K; k++) {
+        const uint64_t i = base + (uint64_t)k;
+        const bool in = i < cells;
+        nj[k] = in ? node_of[i] : KP_NONE;
+        ky[k] = in ? keys[i] : 0;
+        bx[k] = in ? boxes[i] : 0;
+    }
+#pragma unroll
     for (int k = 0; k < KP_K; k++) {
         /* a lane's cells are consecutive: Morton neighbours, mostly of one
          * node and slot, so that a lane mostly ends with one run */
-        const uint64_t i = base + (uint64_t)k;
-        if (i >= cells) break;
-        const uint32_t j = node_of[i];
+        const uint32_t j = nj[k];
+        if (j == KP_NONE) break;
         if (j != cj) {
             cj = j;
             halts = nodes[j].halts || kp_small(nodes[j], N, small);
             plan = nodes[j].plan;
+            if (staged) bd = kp_bounds_of(&plan);
         }
         if (halts) continue;
         int32_t c[3];
-        kd_cell_of(keys[i], c);
+        kd_cell_of(ky[k], c);
         ess_kd_box b;
-        kd_cell_box(c, boxes[i], &b);
+        kd_cell_box(c, bx[k], &b);
 #pragma unroll
         for (int a = 0; a < 3; a++) {
-            const int32_t s = ess_kd_slot(&plan, a, c[a]);
+            const int32_t s = staged ? kp_slot(bd, a, c[a]) : ess_kd_slot(&plan, a, c[a]);
             if (j == run && s == rs[a]) {
                 ess_kd_box_union(&acc[a], &b);
             } else {
@@ -382,7 +396,7 @@ __global__ void __launch_bounds__(KP_THREADS, 2)
         } else {
             ess_kd_box s[KP_STAGE_BOXES];
             if (kp_small(*n, N, small)) {
-                kp_small_slots(n, keys, boxes, lane, 32, s);
+                kp_small_slots_of<KP_AHEAD>(n, kp_cells{keys, boxes}, lane, 32, s);
                 kp_warp_slots(s);
             } else {
                 ess_kd_box *g = kp_slots_of(slots, j, N);

@@ -22,7 +22,10 @@
  * cells into the other cell buffer, the left side forwards from the
  * segment's start and the right one backwards from its end (the order
  * within a segment changes no decision: slots are unions), then hands on
- * its children (kp_split_publish).
+ * its children (kp_split_publish). A block task keeps the cells it folds
+ * in shared memory (kp_cached_cells, up to KP_BLOCK_CACHE of them) and
+ * moves them from there: read again through L2, each round of 256 cells
+ * of the move waited a memory latency.
  *
  * Two queues: a node of more than KP_BLOCK_TASK cells is a block's task
  * (the block's warps share its cells, then unite their slots in shared
@@ -57,6 +60,10 @@
 
 #define KP_TASK_CELLS 65536      /* cells: the most of a build that uses tasks */
 #define KP_BLOCK_ROLE_DIV 4      /* a quarter of the kernel's blocks take block tasks */
+/* cells: the most a block task keeps in shared memory between its fold and
+ * its move (192 KB; the default KP_TASKS takes 48), where the device lets a
+ * block have that much; a bigger node's others are read again */
+#define KP_BLOCK_CACHE 16384
 #define KP_WARP_CELLS (KP_BLOCK_TASK / 32)   /* a warp task's cells a lane, in registers */
 
 /* The tasks' counters, each on a line of its own (every waiting worker
@@ -90,6 +97,27 @@ struct kp_l2_cells {
     {
         key = __ldcg(keys + i);
         box = __ldcg(boxes + i);
+    }
+};
+
+/* A block task's cells, read through L2 as kp_l2_cells and kept in the
+ * block's shared memory, local index i - begin below cache, for the move
+ * that follows. Thread t folds cells t, t + KP_THREADS, ... and moves the
+ * same ones, so each thread reads back only what it wrote. */
+struct kp_cached_cells {
+    const uint64_t *keys;
+    const uint32_t *boxes;
+    uint64_t *ckeys;
+    uint32_t *cboxes;
+    uint32_t begin, cache;
+    __device__ __forceinline__ void operator()(uint32_t i, uint64_t &key, uint32_t &box) const
+    {
+        key = __ldcg(keys + i);
+        box = __ldcg(boxes + i);
+        if (i - begin < cache) {
+            ckeys[i - begin] = key;
+            cboxes[i - begin] = box;
+        }
     }
 };
 
@@ -299,14 +327,15 @@ __device__ __forceinline__ void kp_warp_fold(const kp_node &n, uint64_t (&ck)[U]
     for (int a = 0; a < 3; a++)
 #pragma unroll
         for (int t = 0; t < KP_SMALL_SLOTS; t++) ess_kd_box_clear(&acc[a][t]);
+    const kp_bounds bd = kp_bounds_of(&n.plan);
     const uint32_t any = kp_warp_or(mine);
     if (any <= 1u) {
         /* at most a cell a lane (most nodes of a chain): no turns */
-        if (mine & 1u) kp_fold_cell(&n, ck[0], cb[0], acc);
+        if (mine & 1u) kp_fold_cell(bd, ck[0], cb[0], acc);
     } else {
 #pragma unroll 1
         for (int r = 0; r < U; r++) {
-            if ((any >> r) != 0u && (mine & 1u)) kp_fold_cell(&n, ck[0], cb[0], acc);
+            if ((any >> r) != 0u && (mine & 1u)) kp_fold_cell(bd, ck[0], cb[0], acc);
             const uint64_t k0 = ck[0];
             const uint32_t b0 = cb[0];
 #pragma unroll
@@ -379,9 +408,11 @@ struct kp_block_smem {
 __global__ void __launch_bounds__(KP_THREADS, 1)
     kp_task_kernel(kp_level L, kp_task *pool, kp_slots_view v, ess_build_node *built, uint64_t *skeys, kp_queue *q,
                    uint32_t cap, uint32_t epoch, int32_t depth0, int32_t path_room, unsigned block_role,
-                   uint64_t *keys0, uint32_t *boxes0, uint64_t *keys1, uint32_t *boxes1)
+                   uint64_t *keys0, uint32_t *boxes0, uint64_t *keys1, uint32_t *boxes1, uint32_t cache)
 {
     __shared__ kp_block_smem sm;
+    /* the block tasks' cell cache: cache keys, then cache boxes */
+    extern __shared__ uint64_t kp_cache[];
     __shared__ ess_kd_choice wdec[KP_THREADS / 32];
     __shared__ kp_warp_slot_smem wslots[KP_THREADS / 32];
     const uint32_t lane = threadIdx.x & 31, w = threadIdx.x >> 5, below = (1u << lane) - 1u;
@@ -408,7 +439,9 @@ __global__ void __launch_bounds__(KP_THREADS, 1)
             /* (a block task never halts: kp_child_queue) */
             {
                 ess_kd_box s[3 * KP_SMALL_SLOTS];
-                kp_small_slots_of<KP_AHEAD>(&n, kp_l2_cells{keys, boxes}, threadIdx.x, KP_THREADS, s);
+                kp_small_slots_of<KP_AHEAD>(
+                    &n, kp_cached_cells{keys, boxes, kp_cache, (uint32_t *)(kp_cache + cache), n.seg_begin, cache},
+                    threadIdx.x, KP_THREADS, s);
                 kp_warp_slots(s);
                 if (lane == 0)
 #pragma unroll
@@ -436,8 +469,10 @@ __global__ void __launch_bounds__(KP_THREADS, 1)
                 for (uint32_t i0 = 0; i0 < cnt; i0 += KP_THREADS) {
                     const uint32_t i = i0 + threadIdx.x;
                     const bool in = i < cnt;
-                    uint64_t key = in ? __ldcg(keys + b + i) : 0;
-                    uint32_t box = in ? __ldcg(boxes + b + i) : 0;
+                    /* (the fold cached cells below `cache`: this thread's own) */
+                    const bool cached = i < cache;
+                    uint64_t key = !in ? 0 : cached ? kp_cache[i] : __ldcg(keys + b + i);
+                    uint32_t box = !in ? 0 : cached ? ((const uint32_t *)(kp_cache + cache))[i] : __ldcg(boxes + b + i);
                     const bool left = in && kd_cell_axis(key, axis) < plane;
                     const uint32_t lm = __ballot_sync(KD_FULL, left), rm = __ballot_sync(KD_FULL, in && !left);
                     if (lane == 0) {
@@ -632,6 +667,35 @@ __global__ void __launch_bounds__(KP_THREADS)
     }
 }
 
+/* The block tasks' cell cache: a cell's key and box. */
+static size_t kp_cache_bytes(uint32_t cells) { return (size_t)cells * (sizeof(uint64_t) + sizeof(uint32_t)); }
+
+/* The task kernel's shape, once a context: its cache (as many cells as a
+ * block task holds, at most KP_BLOCK_CACHE, and within what a block may
+ * opt into beside the kernel's own shared memory) and its grid, every
+ * block resident at once with that cache (the queues rely on it). */
+static ess_status kp_task_shape(ess_cuda_ctx *c, ess_error *err)
+{
+    ess_cuda_kd *K = &c->kd;
+    cudaFuncAttributes fa;
+    ESS_CU(err, cudaFuncGetAttributes(&fa, kp_task_kernel), "cudaFuncGetAttributes(cuda kd tasks)");
+    int optin = 0, per_sm = 0, sms = 0;
+    ESS_CU(err, cudaDeviceGetAttribute(&optin, cudaDevAttrMaxSharedMemoryPerBlockOptin, c->device),
+           "cudaDeviceGetAttribute(shared memory of device %d)", c->device);
+    uint32_t cache = c->kd_tasks < KP_BLOCK_CACHE ? c->kd_tasks : KP_BLOCK_CACHE;
+    while (cache && fa.sharedSizeBytes + kp_cache_bytes(cache) > (size_t)optin) cache /= 2;
+    ESS_CU(err, cudaFuncSetAttribute(kp_task_kernel, cudaFuncAttributeMaxDynamicSharedMemorySize,
+                                     (int)kp_cache_bytes(cache)),
+           "cudaFuncSetAttribute(cuda kd tasks, %zu bytes of cell cache)", kp_cache_bytes(cache));
+    ESS_CU(err, cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, kp_task_kernel, KP_THREADS, kp_cache_bytes(cache)),
+           "cudaOccupancyMaxActiveBlocksPerMultiprocessor(cuda kd tasks)");
+    ESS_CU(err, cudaDeviceGetAttribute(&sms, cudaDevAttrMultiProcessorCount, c->device),
+           "cudaDeviceGetAttribute(multiprocessors of device %d)", c->device);
+    K->task_cache = cache;
+    K->task_blocks = (unsigned)((per_sm > 0 ? per_sm : 1) * (sms > 0 ? sms : 1));
+    return ESS_OK;
+}
+
 /* The tasks below level `level` (count nodes, d_lvl's records, their
  * cells in keys[cc] / boxes[cc]), and their numbering into K->d_out from
  * base, enqueued; *cap: the pool's size. A forest over `cells` cells whose
@@ -677,12 +741,8 @@ static ess_status kp_run_tasks(ess_cuda_ctx *c, const kp_level &L, const kp_node
              *rank = (uint32_t *)(m + nb + 2 * kb + 2 * vb);
     void *tmp = m + nb + 2 * kb + 3 * vb;
     if (!K->task_blocks) {
-        int per_sm = 0, sms = 0;
-        ESS_CU(err, cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, kp_task_kernel, KP_THREADS, 0),
-               "cudaOccupancyMaxActiveBlocksPerMultiprocessor(cuda kd tasks)");
-        ESS_CU(err, cudaDeviceGetAttribute(&sms, cudaDevAttrMultiProcessorCount, c->device),
-               "cudaDeviceGetAttribute(multiprocessors of device %d)", c->device);
-        K->task_blocks = (unsigned)((per_sm > 0 ? per_sm : 1) * (sms > 0 ? sms : 1));
+        st = kp_task_shape(c, err);
+        if (st) return st;
     }
     kp_task *pool = (kp_task *)K->d_tasks;
     kp_slots_view v;
@@ -695,10 +755,10 @@ static ess_status kp_run_tasks(ess_cuda_ctx *c, const kp_level &L, const kp_node
                                                              K->task_epoch);
     ESS_CU_LAUNCH(err, "cuda kd task init kernel");
     const unsigned role = K->task_blocks / KP_BLOCK_ROLE_DIV > 0 ? K->task_blocks / KP_BLOCK_ROLE_DIV : 1;
-    kp_task_kernel<<<K->task_blocks > role ? K->task_blocks : role + 1, KP_THREADS, 0, c->stream>>>(
-        L, pool, v, built, skeys, q, cap, K->task_epoch, level,
-        c->kd_host_numbering ? -1 : KP_PATH_BITS - kp_root_bits(count), role, K->keys[cc], K->boxes[cc],
-        K->keys[cc ^ 1], K->boxes[cc ^ 1]);
+    kp_task_kernel<<<K->task_blocks > role ? K->task_blocks : role + 1, KP_THREADS, kp_cache_bytes(K->task_cache),
+                     c->stream>>>(L, pool, v, built, skeys, q, cap, K->task_epoch, level,
+                                  c->kd_host_numbering ? -1 : KP_PATH_BITS - kp_root_bits(count), role, K->keys[cc],
+                                  K->boxes[cc], K->keys[cc ^ 1], K->boxes[cc ^ 1], K->task_cache);
     ESS_CU_LAUNCH(err, "cuda kd task kernel");
     ESS_CU(err, cudaEventRecord(K->ev[3], c->stream), "cudaEventRecord(cuda kd tasks)");
     size_t sb = scratch;

@@ -40,7 +40,8 @@
  *            plans, halting, segments from S at its segment's ends); a
  *            thread per cell moves it, stable, into its child's segment;
  *            cells of leaves are dropped.
- * choose, child and side run on a fixed number of blocks, each owning one
+ * choose, child and side run on the same number of blocks a level (sized
+ * by the host from the level's bounds, kp_parts), each owning one
  * contiguous chunk of the nodes and one of the cells (kp_chunk): a scan is
  * a sum per chunk, then a rescan of each chunk from the sums before it, so
  * a level costs five plain launches (CUB's device scans cost two launches
@@ -309,7 +310,7 @@ __global__ void __launch_bounds__(KP_THREADS, 2)
 }
 
 /* ---- the chunked kernels: choose, the two scans ---------------------------------------
- * They run on a fixed number of blocks, parts: block b owns the b-th
+ * They run on the level's number of blocks, parts: block b owns the b-th
  * contiguous chunk of a level's nodes and the b-th of its cells (sizes from
  * the header). A scan is then a sum per chunk (kept in part[b]) followed by
  * a rescan of each chunk from the sum of the parts before it: two passes
@@ -503,6 +504,20 @@ __global__ void __launch_bounds__(KP_THREADS)
 
 /* ---- the builder -------------------------------------------------------------------- */
 
+/* The chunked kernels' blocks for a level of at most `nodes` nodes and
+ * `cells` cells: a part per tile of cells, or per 32 nodes if that is more
+ * (choose takes a node a warp), at least 1 and at most `most`. Sized per
+ * level from the batch's bounds: the top levels hold a few nodes, and
+ * parts sized for a node a cell (860 blocks on N-body 512^3) mostly found
+ * no node to choose and a few cells to scan, yet each ran its block sums
+ * and summed the parts before it. */
+static uint32_t kp_parts(uint64_t nodes, uint64_t cells, uint32_t most)
+{
+    const uint64_t tiles = (cells + KP_TILE - 1) / KP_TILE, warps = (nodes + 31) / 32;
+    const uint64_t want = tiles > warps ? tiles : warps;
+    return (uint32_t)(want < 1 ? 1 : want < most ? want : most);
+}
+
 /* Whether the level kernels go by programmatic dependent launch, decided at
  * the context's first build (c->kd_pdl -1: not yet; ESSBENCH_CUDA_KD_NO_PDL=1
  * made it 0 at create). Only where the loaded code was compiled for sm_90+
@@ -670,15 +685,13 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     L.deep = p->halt == ESS_HALT_DEEP;
     L.mls3 = (uint64_t)p->mls * p->mls * p->mls;
 
-    /* the chunked kernels' blocks: a few per SM, fewer on small volumes:
-     * a part per tile of cells, or per 32 cells if that is more (choose
-     * takes a node a warp, and a deep level holds up to a node a cell) */
+    /* the chunked kernels' blocks: room for the most a level can need (a
+     * deep level holds up to a node a cell); each level takes what its
+     * bounds call for (kp_parts) */
     int sms = 0;
     ESS_CU(err, cudaDeviceGetAttribute(&sms, cudaDevAttrMultiProcessorCount, c->device),
            "cudaDeviceGetAttribute(multiprocessors of device %d)", c->device);
-    const uint64_t tiles = (n + KP_TILE - 1) / KP_TILE, most = (uint64_t)(sms > 0 ? sms : 1) * KP_PARTS_PER_SM;
-    const uint64_t want = tiles > (n + 31) / 32 ? tiles : (n + 31) / 32;
-    const uint32_t parts = (uint32_t)(want < 1 ? 1 : want < most ? want : most);
+    const uint32_t parts = kp_parts(n, n, (uint32_t)(sms > 0 ? sms : 1) * KP_PARTS_PER_SM);
     char what[160];
     snprintf(what, sizeof what, "the parallel builder's per-cell arrays (%llu cells)", (unsigned long long)n);
     ess_status st = kd_reserve(c, &K->d_work, &K->work_cap, kp_carve_work(NULL, n, parts, NULL), what, err);
@@ -790,12 +803,15 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
                 kp_launch(pdl, rblocks, s, kp_reduce_kernel, keys, boxes, node_of, h, nodes, slots, N, L.small);
                 ESS_CU_LAUNCH(err, "cuda kd parallel reduce kernel");
             }
-            kp_launch(pdl, parts, s, kp_choose_kernel, nodes, h, keys, boxes, slots, N, L.small, dec,
-                      W.node_part, parts);
+            /* choose, child and side on the same parts: the sums in
+             * node_part and cell_part are per chunk */
+            const uint32_t pk = kp_parts(bound[k], cells, parts);
+            kp_launch(pdl, pk, s, kp_choose_kernel, nodes, h, keys, boxes, slots, N, L.small, dec,
+                      W.node_part, pk);
             ESS_CU_LAUNCH(err, "cuda kd parallel choose kernel");
-            kp_launch(pdl, parts, s, kp_child_kernel, h, dec, W.node_part, child, keys, node_of, W.cell_part, parts);
+            kp_launch(pdl, pk, s, kp_child_kernel, h, dec, W.node_part, child, keys, node_of, W.cell_part, pk);
             ESS_CU_LAUNCH(err, "cuda kd parallel child kernel");
-            kp_launch(pdl, parts, s, kp_side_kernel, h, keys, node_of, dec, W.cell_part, W.S, parts);
+            kp_launch(pdl, pk, s, kp_side_kernel, h, keys, node_of, dec, W.cell_part, W.S, pk);
             ESS_CU_LAUNCH(err, "cuda kd parallel side kernel");
             kp_launch(pdl, cblocks, s, kp_emit_scatter_kernel, L, h, nodes, dec, child, W.S, (ess_node *)K->d_out, next,
                       keys, boxes, node_of, K->keys[cc ^ 1], K->boxes[cc ^ 1], W.node_of[cn ^ 1]);

@@ -346,7 +346,7 @@ static std::vector<ess_node> level_build(cells C, const params &P, level_stats *
     root.halts = ess_kd_halts(L.root_vol, 1, P.deep, L.root_vol);
     std::vector<kp_node> nodes(1, root);
     std::vector<uint32_t> node_of(n, 0u);
-    kp_head h = {1u, n, 0u, 0u, (uint32_t)kp_big(root, P.N, P.small), (uint32_t)kp_wide(root, P.N, P.tasks)};
+    kp_head h = {1u, n, 0u, 0u, (uint32_t)kp_big(root, P.N, P.small), (uint32_t)kp_wide(root, P.N, P.tasks), 0u};
     std::mt19937_64 rng(n);
     while (h.count) {
         if (!h.wide) {

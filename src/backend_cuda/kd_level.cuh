@@ -27,6 +27,7 @@ struct kp_head {
     uint32_t count, cells, base, fail;   /* nodes, cells, output index of the first node */
     uint32_t big;                        /* nodes the reduce folds (kp_big); 0: it has nothing to do */
     uint32_t wide;                       /* 0: the level goes to the tasks (kp_wide) */
+    uint32_t ticket;                     /* the scan's blocks taken (kp_scan_kernel) */
 };
 
 /* A node of the level being built. */
@@ -262,6 +263,7 @@ KD_HD kp_head kp_next_head(const kp_level &L, const uint32_t *child, const uint6
     n.fail = 0;
     n.big = 0;   /* counted by emit (kp_emit_node's big and wide) */
     n.wide = 0;
+    n.ticket = 0;
     return n;
 }
 

@@ -30,23 +30,23 @@
  *            a lane a candidate plane (kp_warp_choose), else lane 0 with
  *            ess_kd_choose; each block sums its chunk's child counts (0
  *            or 2).
- *   child    the children's indices in the next level (a scan of those
- *            counts); each block sums its chunk of the cells' sides: 1
- *            (goes left) or 2^32 (goes right).
- *   side     the scan of the sides -> S; left and right ranks in one
- *            64-bit sum.
+ *   scan     the children's indices in the next level (a scan of those
+ *            counts), and the scan of the cells' sides, 1 (goes left) or
+ *            2^32 (goes right), -> S: left and right ranks in one 64-bit
+ *            sum, in one pass (each block publishes its chunk's sum and
+ *            adds up those of the chunks before it).
  *   emit + scatter, one launch: a thread per node emits its output node
  *            (first_child known now) and its children's records (boxes,
  *            plans, halting, segments from S at its segment's ends); a
  *            thread per cell moves it, stable, into its child's segment;
  *            cells of leaves are dropped.
- * choose, child and side run on the same number of blocks a level (sized
- * by the host from the level's bounds, kp_parts), each owning one
- * contiguous chunk of the nodes and one of the cells (kp_chunk): a scan is
- * a sum per chunk, then a rescan of each chunk from the sums before it, so
- * a level costs five plain launches (CUB's device scans cost two launches
- * each and a dispatch on the host).
- * Where the kernels run as sm_90+ code, the five go by programmatic
+ * choose and scan run on the same number of blocks a level (sized by the
+ * host from the level's bounds, kp_parts), each owning one contiguous
+ * chunk of the nodes and one of the cells (kp_chunk): a scan is a sum per
+ * chunk, then a rescan of each chunk from the sums before it, so a level
+ * costs four plain launches (CUB's device scans cost two launches each and
+ * a dispatch on the host).
+ * Where the kernels run as sm_90+ code, the four go by programmatic
  * dependent launch (kp_launch, kp_after_previous): each may be scheduled
  * while the one before it still runs and waits on the GPU, not behind a
  * launch gap, for that one's writes; on small volumes the gaps were most of
@@ -312,11 +312,12 @@ __global__ void __launch_bounds__(KP_THREADS, 2)
 /* ---- the chunked kernels: choose, the two scans ---------------------------------------
  * They run on the level's number of blocks, parts: block b owns the b-th
  * contiguous chunk of a level's nodes and the b-th of its cells (sizes from
- * the header). A scan is then a sum per chunk (kept in part[b]) followed by
- * a rescan of each chunk from the sum of the parts before it: two passes
- * and no look-back, so that a level is five launches whose host cost is a
- * <<<>>> each (CUB's device scans were two launches each, with their
- * dispatch). The last block writes the total after the last item. */
+ * the header; the scan's chunk of cells is the block's ticket's). A scan
+ * is then a sum per chunk (kept in part[b]) followed by a rescan of each
+ * chunk from the sum of the parts before it, so that a level is four
+ * launches whose host cost is a <<<>>> each (CUB's device scans were two
+ * launches each, with their dispatch). The last block writes the total
+ * after the last item. */
 
 /* The sum over the block of each thread's v (every thread gets it). */
 template <typename V> __device__ __forceinline__ V kp_block_sum(V v)
@@ -428,11 +429,45 @@ __global__ void __launch_bounds__(KP_THREADS, 2)
     if (threadIdx.x == 0) node_part[blockIdx.x] = sum;
 }
 
-/* The children's indices (child[count] their number), and the chunk's
- * sum of the cells' sides into cell_part. */
+/* The level's two scans in one launch.
+ * The children's indices (child[count] their number): block b rescans its
+ * chunk of the nodes from choose's node_part.
+ * The cells' sides -> S (S[cells] the totals) in one pass: a block takes
+ * its chunk of the cells by ticket (the header's, in the order blocks get
+ * here, so that every chunk before a block's is held by a block that is
+ * already running), publishes the chunk's sum in cell_part with KP_READY
+ * set (one 64-bit store: the flag travels with the value), adds up the
+ * sums of the chunks before it as they appear, and writes its chunk from
+ * there. No block waits on more than the others' sums, which none of them
+ * waits for: there is no chain of blocks. As two launches (the sums, then
+ * the rescan) the second cost about 4 us a level under ncu, most of its
+ * time (bench/RESULTS.md, ninth session). cell_part is all clear when this
+ * starts: kp_root_kernel clears it, emit after every scan. */
+#define KP_READY (1ull << 63)   /* a cell_part entry that is published; sums stay below 2^63 (cells < 2^31) */
+
+/* part[b], once published (spins until then). */
+__device__ __forceinline__ uint64_t kp_published(const uint64_t *p)
+{
+    const volatile unsigned long long *v = (const volatile unsigned long long *)p;
+    uint64_t x;
+    while (!((x = *v) & KP_READY)) {
+    }
+    return x & ~KP_READY;
+}
+
+/* Publishes chunk t's sum (the block's) and returns the sum of the chunks
+ * before it (every thread). */
+__device__ __forceinline__ uint64_t kp_publish_look_back(uint64_t *part, uint32_t t, uint64_t sum)
+{
+    if (threadIdx.x == 0) *(volatile unsigned long long *)&part[t] = sum | KP_READY;
+    uint64_t before = 0;
+    for (uint32_t b = threadIdx.x; b < t; b += KP_THREADS) before += kp_published(&part[b]);
+    return kp_block_sum<uint64_t>(before);
+}
+
 __global__ void __launch_bounds__(KP_THREADS)
-    kp_child_kernel(const kp_head *h, const ess_kd_choice *dec, const uint32_t *node_part, uint32_t *child,
-                    const uint64_t *keys, const uint32_t *node_of, uint64_t *cell_part, uint32_t parts)
+    kp_scan_kernel(kp_head *h, const ess_kd_choice *dec, const uint32_t *node_part, uint32_t *child,
+                   const uint64_t *keys, const uint32_t *node_of, uint64_t *cell_part, uint64_t *S, uint32_t parts)
 {
     kp_after_previous();
     if (kp_to_tasks(h)) return;
@@ -442,26 +477,38 @@ __global__ void __launch_bounds__(KP_THREADS)
     const uint32_t end = kp_scan_chunk<uint32_t>(
         lo, hi, kp_parts_before(node_part, blockIdx.x), [&](uint32_t j) { return dec[j].split ? 2u : 0u; }, child);
     if (blockIdx.x == parts - 1 && threadIdx.x == 0) child[count] = end;
-    kp_chunk(cells, blockIdx.x, parts, &lo, &hi);
-    uint64_t sum = 0;
-    for (uint32_t i = lo + threadIdx.x; i < hi; i += KP_THREADS) sum += kp_side(keys, node_of, dec, i);
-    sum = kp_block_sum<uint64_t>(sum);
-    if (threadIdx.x == 0) cell_part[blockIdx.x] = sum;
-}
 
-/* S: the cells' sides scanned (S[cells] the totals). */
-__global__ void __launch_bounds__(KP_THREADS)
-    kp_side_kernel(const kp_head *h, const uint64_t *keys, const uint32_t *node_of, const ess_kd_choice *dec,
-                   const uint64_t *cell_part, uint64_t *S, uint32_t parts)
-{
-    kp_after_previous();
-    if (kp_to_tasks(h)) return;
-    const uint32_t cells = h->cells;
-    uint32_t lo, hi;
-    kp_chunk(cells, blockIdx.x, parts, &lo, &hi);
-    const uint64_t end = kp_scan_chunk<uint64_t>(
-        lo, hi, kp_parts_before(cell_part, blockIdx.x), [&](uint32_t i) { return kp_side(keys, node_of, dec, i); }, S);
-    if (blockIdx.x == parts - 1 && threadIdx.x == 0) S[cells] = end;
+    __shared__ uint32_t ticket;
+    if (threadIdx.x == 0) ticket = atomicAdd(&h->ticket, 1u);
+    __syncthreads();
+    const uint32_t t = ticket;
+    kp_chunk(cells, t, parts, &lo, &hi);
+    const auto side = [&](uint32_t i) { return kp_side(keys, node_of, dec, i); };
+    if (hi - lo <= KP_TILE) {
+        /* one tile (the usual chunk, kp_parts): its sides read once */
+        typedef cub::BlockScan<uint64_t, KP_THREADS> Scan;
+        __shared__ typename Scan::TempStorage tmp;
+        uint64_t v[KP_ITEMS], sum;
+#pragma unroll
+        for (int k = 0; k < KP_ITEMS; k++) {
+            const uint32_t i = lo + threadIdx.x * KP_ITEMS + k;
+            v[k] = i < hi ? side(i) : 0u;
+        }
+        Scan(tmp).ExclusiveSum(v, v, sum);
+        const uint64_t before = kp_publish_look_back(cell_part, t, sum);
+#pragma unroll
+        for (int k = 0; k < KP_ITEMS; k++) {
+            const uint32_t i = lo + threadIdx.x * KP_ITEMS + k;
+            if (i < hi) S[i] = before + v[k];
+        }
+        if (t == parts - 1 && threadIdx.x == 0) S[cells] = before + sum;
+        return;
+    }
+    /* more: the sum, then the rescan (read twice) */
+    uint64_t sum = 0;
+    for (uint32_t i = lo + threadIdx.x; i < hi; i += KP_THREADS) sum += side(i);
+    const uint64_t total = kp_scan_chunk<uint64_t>(lo, hi, kp_publish_look_back(cell_part, t, kp_block_sum<uint64_t>(sum)), side, S);
+    if (t == parts - 1 && threadIdx.x == 0) S[cells] = total;
 }
 
 /* ---- emit, scatter ---------------------------------------------------------------- */
@@ -473,11 +520,14 @@ __global__ void __launch_bounds__(KP_THREADS)
     kp_emit_scatter_kernel(kp_level L, kp_head *h, const kp_node *nodes, const ess_kd_choice *dec,
                            const uint32_t *child, const uint64_t *S, ess_node *out, kp_node *next,
                            const uint64_t *keys, const uint32_t *boxes, const uint32_t *node_of, uint64_t *nkeys,
-                           uint32_t *nboxes, uint32_t *nnode_of)
+                           uint32_t *nboxes, uint32_t *nnode_of, uint64_t *cell_part, uint32_t parts)
 {
     kp_after_previous();
     if (kp_to_tasks(h)) return;
     const uint32_t i = blockIdx.x * blockDim.x + threadIdx.x;
+    /* the scan's published sums, clear for the next level's (parts is
+     * at most the cells: kp_parts) */
+    if (i < parts) cell_part[i] = 0;
     L.count = h->count;
     L.cells = h->cells;
     L.base = h->base;
@@ -524,7 +574,7 @@ static uint32_t kp_parts(uint64_t nodes, uint64_t cells, uint32_t most)
  * (kp_after_previous waits there): ptxVersion is the virtual architecture
  * the code was compiled from (90 for the sm_90 machine code), so the
  * compute_75 PTX JIT-compiled on a newer card (binaryVersion >= 90, but no
- * wait in it) is launched plainly. The five kernels are one module, so one
+ * wait in it) is launched plainly. The level kernels are one module, so one
  * of them tells. */
 static ess_status kp_pdl(ess_cuda_ctx *c, ess_error *err)
 {
@@ -656,11 +706,14 @@ static ess_status kp_level_arrays(ess_cuda_ctx *c, uint32_t cap, int N, int cur,
 }
 
 /* The root's record, and where the level kernels run (heads non-null)
- * their headers: all zero but the root level's (heads[1]). */
-__global__ void kp_root_kernel(kp_node root, kp_node *rec, kp_head root_head, kp_head *heads)
+ * their headers, all zero but the root level's (heads[1]), and the scans'
+ * published sums, none. */
+__global__ void kp_root_kernel(kp_node root, kp_node *rec, kp_head root_head, kp_head *heads, uint64_t *cell_part,
+                               uint32_t parts)
 {
     if (threadIdx.x == 0) *rec = root;
     if (!heads) return;
+    for (uint32_t b = threadIdx.x; b < parts; b += blockDim.x) cell_part[b] = 0;
     for (uint32_t k = threadIdx.x; k < KP_HEADS; k += blockDim.x) {
         kp_head h;
         memset(&h, 0, sizeof h);
@@ -674,6 +727,10 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     ess_cuda_kd *K = &c->kd;
     const uint64_t n = K->n;
     const int N = (int)p->bins;
+    /* the scan's published sums keep bit 63 for their flag (KP_READY) */
+    if (n >= (1ull << 31))
+        return ess_fail(err, ESS_E_INPUT, "cuda kd parallel: %llu occupied macro cells, at most 2^31 - 1",
+                        (unsigned long long)n);
     kp_level L;
     memset(&L, 0, sizeof L);
     L.N = N;
@@ -731,13 +788,14 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     root.depth = 1;
     root.halts = ess_kd_halts(L.root_vol, 1, L.deep, L.root_vol);
     const kp_head root_head = {1u, (uint32_t)n, 0u, 0u, (uint32_t)kp_big(root, N, L.small),
-                               (uint32_t)kp_wide(root, N, L.tasks)};
+                               (uint32_t)kp_wide(root, N, L.tasks), 0u};
     /* the root's record and the headers by a launch, not by copies (each
      * a host round trip, ess_cuda_copy); the level kernels' state only
      * where they run */
     bool wide = root_head.wide != 0;
     const bool levels = wide;
-    kp_root_kernel<<<1, 32, 0, c->stream>>>(root, (kp_node *)K->d_lvl[0], root_head, wide ? W.heads : NULL);
+    kp_root_kernel<<<1, 32, 0, c->stream>>>(root, (kp_node *)K->d_lvl[0], root_head, wide ? W.heads : NULL,
+                                         W.cell_part, parts);
     ESS_CU_LAUNCH(err, "cuda kd root record kernel");
     if (wide) {
         ESS_CU(err, cudaMemsetAsync(W.node_of[0], 0, sizeof(uint32_t) * (size_t)n, c->stream),
@@ -803,18 +861,16 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
                 kp_launch(pdl, rblocks, s, kp_reduce_kernel, keys, boxes, node_of, h, nodes, slots, N, L.small);
                 ESS_CU_LAUNCH(err, "cuda kd parallel reduce kernel");
             }
-            /* choose, child and side on the same parts: the sums in
+            /* choose and the scans on the same parts: the sums in
              * node_part and cell_part are per chunk */
             const uint32_t pk = kp_parts(bound[k], cells, parts);
             kp_launch(pdl, pk, s, kp_choose_kernel, nodes, h, keys, boxes, slots, N, L.small, dec,
                       W.node_part, pk);
             ESS_CU_LAUNCH(err, "cuda kd parallel choose kernel");
-            kp_launch(pdl, pk, s, kp_child_kernel, h, dec, W.node_part, child, keys, node_of, W.cell_part, pk);
-            ESS_CU_LAUNCH(err, "cuda kd parallel child kernel");
-            kp_launch(pdl, pk, s, kp_side_kernel, h, keys, node_of, dec, W.cell_part, W.S, pk);
-            ESS_CU_LAUNCH(err, "cuda kd parallel side kernel");
+            kp_launch(pdl, pk, s, kp_scan_kernel, h, dec, W.node_part, child, keys, node_of, W.cell_part, W.S, pk);
+            ESS_CU_LAUNCH(err, "cuda kd parallel scan kernel");
             kp_launch(pdl, cblocks, s, kp_emit_scatter_kernel, L, h, nodes, dec, child, W.S, (ess_node *)K->d_out, next,
-                      keys, boxes, node_of, K->keys[cc ^ 1], K->boxes[cc ^ 1], W.node_of[cn ^ 1]);
+                      keys, boxes, node_of, K->keys[cc ^ 1], K->boxes[cc ^ 1], W.node_of[cn ^ 1], W.cell_part, pk);
             ESS_CU_LAUNCH(err, "cuda kd parallel emit/scatter kernel");
             nb ^= 1;
             cc ^= 1;

@@ -247,7 +247,9 @@ if [ -n "$KD_SETS" ]; then
                     [ "$r" = 1 ] && { kd_cmds="$kd_cmds
     CUDA_MODULE_LOADING=EAGER ${cmd[*]}"; fps=$($field "$js" fps_mean); }
                     dev=0
-                    for p in classify cells split; do
+                    # (tasks and order: the parallel builder's deep trees of
+                    # at most 65536 cells, kd_parallel.cu)
+                    for p in classify cells split tasks order; do
                         v=$(phase_of "$js" "$p")
                         dev=$(awk -v a="$dev" -v b="${v:-0}" 'BEGIN { printf "%.6f", a + b }')
                     done
@@ -341,7 +343,7 @@ echo "$table"
     fi
     if [ -n "$kd_table" ]; then
         echo
-        echo "k-d trees built on the GPU (issue 6; device ms = the event-timed phases classify, cells, split, best of $KD_REPS runs; wall = the build's total_ms; fps over $KD_FRAMES frames at $SIZE; vs LBVH = device ms over the LBVH's from the table above). Targets (H100): kd-mls32 of N-body 1024^3 <= 20 ms, kd-shallow <= 5 ms, deep trees within 3x of the LBVH build; the paper (Titan V, 4 bins): 3.6 s for kd-mls32 on N-body 1K."
+        echo "k-d trees built on the GPU (issue 6; device ms = the event-timed phases classify, cells, split, tasks, order, best of $KD_REPS runs; wall = the build's total_ms; fps over $KD_FRAMES frames at $SIZE; vs LBVH = device ms over the LBVH's from the table above). Targets (H100): kd-mls32 of N-body 1024^3 <= 20 ms, kd-shallow <= 5 ms, deep trees within 3x of the LBVH build; the paper (Titan V, 4 bins): 3.6 s for kd-mls32 on N-body 1K."
         echo
         echo "$kd_table"
     fi

@@ -36,6 +36,20 @@ ESS_HD uint32_t ess_morton_compact(uint64_t x)
     return (uint32_t)x;
 }
 
+/* ess_morton_compact of a code below 2^30 (coordinates below 1024) in
+ * 32-bit operations: a GPU does a 64-bit shift, and, or or xor as two
+ * 32-bit ones, and decoding a cell's three axes is a good part of every fold
+ * of the CUDA k-d builders (kd_cell.cuh). Pass (uint32_t)code >> a. */
+ESS_HD uint32_t ess_morton_compact30(uint32_t x)
+{
+    x &= 0x09249249u;
+    x = (x ^ (x >> 2)) & 0x030c30c3u;
+    x = (x ^ (x >> 4)) & 0x0300f00fu;
+    x = (x ^ (x >> 8)) & 0xff0000ffu;
+    x = (x ^ (x >> 16)) & 0x000003ffu;
+    return x;
+}
+
 ESS_HD uint64_t ess_morton3(uint32_t x, uint32_t y, uint32_t z)
 {
     return ess_morton_spread(x) | ess_morton_spread(y) << 1 | ess_morton_spread(z) << 2;

@@ -23,30 +23,18 @@
 
 KD_HD uint64_t kd_morton(int32_t x, int32_t y, int32_t z) { return ess_morton3((uint32_t)x, (uint32_t)y, (uint32_t)z); }
 
-/* ess_morton_compact of a code below 2^30 (at most 1024 cells an axis: any
- * volume up to 8192 voxels wide) in 32-bit operations: the GPU does a
- * 64-bit shift, and, or or xor as two 32-bit ones, and decoding a cell's
- * three axes is a good part of every fold of a k-d build. */
-KD_HD uint32_t kd_compact30(uint32_t x)
-{
-    x &= 0x09249249u;
-    x = (x ^ (x >> 2)) & 0x030c30c3u;
-    x = (x ^ (x >> 4)) & 0x0300f00fu;
-    x = (x ^ (x >> 8)) & 0xff0000ffu;
-    x = (x ^ (x >> 16)) & 0x000003ffu;
-    return x;
-}
-
-/* The cell index along axis a of a key. */
+/* The cell index along axis a of a key. Codes below 2^30 (at most 1024
+ * cells an axis: any volume up to 8192 voxels wide) decode in 32-bit
+ * operations (ess_morton_compact30). */
 KD_HD int32_t kd_cell_axis(uint64_t key, int a)
 {
-    return (key >> 30) == 0 ? (int32_t)kd_compact30((uint32_t)key >> a) : (int32_t)ess_morton_compact(key >> a);
+    return (key >> 30) == 0 ? (int32_t)ess_morton_compact30((uint32_t)key >> a) : (int32_t)ess_morton_compact(key >> a);
 }
 
 KD_HD void kd_cell_of(uint64_t key, int32_t c[3])
 {
     if ((key >> 30) == 0) {
-        for (int a = 0; a < 3; a++) c[a] = (int32_t)kd_compact30((uint32_t)key >> a);
+        for (int a = 0; a < 3; a++) c[a] = (int32_t)ess_morton_compact30((uint32_t)key >> a);
     } else {
         for (int a = 0; a < 3; a++) c[a] = (int32_t)ess_morton_compact(key >> a);
     }

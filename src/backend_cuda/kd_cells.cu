@@ -268,8 +268,10 @@ ess_status ess_cuda_kd_cells(ess_cuda_ctx *c, ess_phases *ph, ess_error *err)
     K->root = hs->box;
     if (n > ncells) return ess_fail(err, ESS_E_INTERNAL, "cuda kd: %llu non-empty cells of %llu", (unsigned long long)n,
                                     (unsigned long long)ncells);
-    if (n > (1ull << 31))
-        return ess_fail(err, ESS_E_USAGE, "cuda kd: %llu non-empty macro cells; the builders index at most 2^31",
+    /* (below 2^31: the parallel builder's scan keeps bit 63 of its sums,
+     * left + 2^32 right, for a flag; kd_parallel.cu's KP_READY) */
+    if (n >= (1ull << 31))
+        return ess_fail(err, ESS_E_USAGE, "cuda kd: %llu non-empty macro cells; the builders index at most 2^31 - 1",
                         (unsigned long long)n);
     K->cur = 0;
     if (n > 1) {

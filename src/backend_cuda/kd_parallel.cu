@@ -42,10 +42,11 @@
  *            cells of leaves are dropped.
  * choose and scan run on the same number of blocks a level (sized by the
  * host from the level's bounds, kp_parts), each owning one contiguous
- * chunk of the nodes and one of the cells (kp_chunk): a scan is a sum per
- * chunk, then a rescan of each chunk from the sums before it, so a level
- * costs four plain launches (CUB's device scans cost two launches each and
- * a dispatch on the host).
+ * chunk of the nodes and one of the cells (kp_chunk): the nodes' scan is
+ * choose's sum per chunk, then scan's rescan of each chunk from the sums
+ * before it; the cells' is one pass (a look-back), so a level costs four
+ * plain launches (CUB's device scans cost two launches each and a dispatch
+ * on the host).
  * Where the kernels run as sm_90+ code, the four go by programmatic
  * dependent launch (kp_launch, kp_after_previous): each may be scheduled
  * while the one before it still runs and waits on the GPU, not behind a
@@ -312,12 +313,12 @@ __global__ void __launch_bounds__(KP_THREADS, 2)
 /* ---- the chunked kernels: choose, the two scans ---------------------------------------
  * They run on the level's number of blocks, parts: block b owns the b-th
  * contiguous chunk of a level's nodes and the b-th of its cells (sizes from
- * the header; the scan's chunk of cells is the block's ticket's). A scan
- * is then a sum per chunk (kept in part[b]) followed by a rescan of each
- * chunk from the sum of the parts before it, so that a level is four
- * launches whose host cost is a <<<>>> each (CUB's device scans were two
- * launches each, with their dispatch). The last block writes the total
- * after the last item. */
+ * the header; the scan's chunk of cells is the block's ticket's). The
+ * nodes' scan is a sum per chunk (choose's, in node_part[b]) followed by a
+ * rescan of each chunk from the sum of the parts before it; the cells' is
+ * one pass (kp_scan_kernel). A level is four launches whose host cost is a
+ * <<<>>> each (CUB's device scans were two launches each, with their
+ * dispatch). The last block writes the total after the last item. */
 
 /* The sum over the block of each thread's v (every thread gets it). */
 template <typename V> __device__ __forceinline__ V kp_block_sum(V v)
@@ -443,7 +444,8 @@ __global__ void __launch_bounds__(KP_THREADS, 2)
  * the rescan) the second cost about 4 us a level under ncu, most of its
  * time (bench/RESULTS.md, ninth session). cell_part is all clear when this
  * starts: kp_root_kernel clears it, emit after every scan. */
-#define KP_READY (1ull << 63)   /* a cell_part entry that is published; sums stay below 2^63 (cells < 2^31) */
+#define KP_READY (1ull << 63)   /* a cell_part entry that is published; sums stay below 2^63 (the cells pass
+                                   refuses 2^31 cells or more) */
 
 /* part[b], once published (spins until then). */
 __device__ __forceinline__ uint64_t kp_published(const uint64_t *p)
@@ -727,10 +729,6 @@ ess_status ess_cuda_kd_parallel(ess_cuda_ctx *c, const ess_build_params *p, ess_
     ess_cuda_kd *K = &c->kd;
     const uint64_t n = K->n;
     const int N = (int)p->bins;
-    /* the scan's published sums keep bit 63 for their flag (KP_READY) */
-    if (n >= (1ull << 31))
-        return ess_fail(err, ESS_E_INPUT, "cuda kd parallel: %llu occupied macro cells, at most 2^31 - 1",
-                        (unsigned long long)n);
     kp_level L;
     memset(&L, 0, sizeof L);
     L.N = N;
